@@ -1,0 +1,31 @@
+# railquake: `make demo` and `make test` each set up .venv when needed, then do their job.
+PY := .venv/bin/python
+PIP := .venv/bin/pip
+STAMP := .venv/.installed
+
+.PHONY: demo test lint setup clean
+
+$(STAMP): pyproject.toml
+	@command -v python3 >/dev/null || { echo "python3 (>=3.11) is required"; exit 1; }
+	@test -d .venv || python3 -m venv .venv
+	@# OpenSeesPy (dev dependency, used by the verification tests) needs BLAS/LAPACK from Debian.
+	@if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null && ! ldconfig -p | grep -q liblapack.so.3; then \
+		apt-get install -y -q libblas3 liblapack3 >/dev/null || (apt-get update -q >/dev/null && apt-get install -y -q libblas3 liblapack3 >/dev/null); fi
+	$(PIP) install -q --upgrade pip
+	$(PIP) install -q -e '.[dev]'
+	@touch $(STAMP)
+
+setup: $(STAMP)
+
+demo: $(STAMP)
+	$(PY) -m service.demo
+
+lint: $(STAMP)
+	.venv/bin/ruff check .
+	.venv/bin/ruff format --check .
+
+test: lint
+	$(PY) -m pytest -q
+
+clean:
+	rm -rf .venv build *.egg-info

@@ -1,0 +1,21 @@
+"""railquake solver: pure numerics for seismic train-structure interaction (SI units inside).
+
+Public API: :class:`Structure`, :class:`Motion`, :class:`Result`, :func:`run_simplified`,
+:func:`sine_suite`, and the modules :mod:`solver.metrics` and :mod:`solver.spectrum`.
+"""
+
+from solver import metrics, spectrum
+from solver.motion import Motion, sine_suite
+from solver.result import Result
+from solver.simplified import run_simplified
+from solver.structure import Structure
+
+__all__ = [
+    "Motion",
+    "Result",
+    "Structure",
+    "metrics",
+    "run_simplified",
+    "sine_suite",
+    "spectrum",
+]
