@@ -43,3 +43,21 @@ class Result:
     def max_disp_mm(self) -> float:
         """Peak |structure displacement|, mm."""
         return self.max_disp_m * 1e3
+
+    def summary(self) -> dict[str, float | int | str]:
+        """All scalar outcomes (fields of this class or a subclass, and ``extra``), no history.
+
+        This is what a store keeps for a case: SI units, names as the attributes.
+        """
+        from dataclasses import fields
+
+        out: dict[str, float | int | str] = {}
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, (bool, int, float, str, np.floating, np.integer)):
+                out[f.name] = value.item() if isinstance(value, np.generic) else value
+        for k, v in self.energy.items():
+            out[f"energy_{k}"] = float(v)
+        for k, v in self.extra.items():
+            out[k] = v
+        return out
