@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import typer
 
-from service import cli_motions
+from service import cli_api, cli_motions
 
 app = typer.Typer(
     help="railquake: seismic train-structure interaction studies.", no_args_is_help=True
 )
 app.add_typer(cli_motions.app, name="motions")
+cli_api.register(app)
 
 
 @app.command()
