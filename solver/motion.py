@@ -86,8 +86,8 @@ class Motion:
             raise ValueError(f"free_vibration: {free_vibration!r} s; must be >= 0 s")
         if dt is None:
             dt = min(0.01, period / 100.0)
-        if not (dt > 0):
-            raise ValueError(f"dt: {dt!r} s; must be > 0 s")
+        if not (math.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt: {dt!r} s; must be a finite number > 0 s")
         t_wave = cycles * period
         n_wave = int(round(t_wave / dt))
         n = n_wave + int(round(free_vibration / dt)) + 1
