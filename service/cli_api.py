@@ -1,9 +1,54 @@
-"""`railquake serve` and `railquake token ...`: the HTTP API's commands (being built)."""
+"""`railquake serve` (the HTTP API under uvicorn) and `railquake token create NAME` (API tokens)."""
 
 from __future__ import annotations
 
 import typer
 
+token_app = typer.Typer(help="API bearer tokens.", no_args_is_help=True)
+
+
+@token_app.command("create")
+def token_create(
+    name: str = typer.Argument(..., help="a label for the token (who or what uses it)"),
+    owner: str | None = typer.Option(
+        None, "--owner", help="owner of the studies and motions made with it (default: NAME)"
+    ),
+) -> None:
+    """Create an API token and print it once; only its SHA-256 hash is stored."""
+    from service import db
+    from service.api.auth import create_token
+
+    try:
+        with db.session_scope() as session:
+            token = create_token(session, name, owner or name)
+    except ValueError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
+    typer.echo(token)
+    typer.echo(
+        f"(token {name!r} for owner {owner or name!r}; it is shown only this once)", err=True
+    )
+
+
+def serve(
+    host: str = typer.Option("127.0.0.1", "--host", help="address to listen on"),
+    port: int = typer.Option(8000, "--port", min=1, max=65535, help="TCP port"),
+    workers: int = typer.Option(1, "--workers", min=1, help="uvicorn worker processes"),
+) -> None:
+    """Run the HTTP API and the dashboard (uvicorn); settings from RAILQUAKE_* variables."""
+    import uvicorn
+
+    if workers == 1:
+        from service.api.app import create_app
+
+        uvicorn.run(create_app(), host=host, port=port)
+    else:
+        uvicorn.run(
+            "service.api.app:create_app", factory=True, host=host, port=port, workers=workers
+        )
+
 
 def register(app: typer.Typer) -> None:
     """Attach the API commands (serve, token) to the top-level CLI ``app``."""
+    app.command("serve")(serve)
+    app.add_typer(token_app, name="token")

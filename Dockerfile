@@ -1,0 +1,24 @@
+# railquake image: the API (`railquake serve`), the Celery worker (`railquake worker`) and the
+# migration job (`railquake db upgrade`) all run from this one image; docker-compose.yml picks the
+# command. Configuration comes from RAILQUAKE_* environment variables (service/settings.py).
+FROM python:3.11-slim
+
+ENV PYTHONDONTWRITEBYTECODE=1 \
+    PYTHONUNBUFFERED=1 \
+    PIP_NO_CACHE_DIR=1 \
+    NUMBA_CACHE_DIR=/tmp/numba-cache
+
+WORKDIR /app
+COPY pyproject.toml README.md ./
+COPY solver ./solver
+COPY worker ./worker
+COPY service ./service
+COPY migrations ./migrations
+COPY examples ./examples
+RUN pip install . && useradd --create-home --uid 10001 railquake
+USER railquake
+
+EXPOSE 8000
+HEALTHCHECK --interval=15s --timeout=5s --start-period=20s --retries=3 \
+    CMD python -c "import urllib.request,sys; sys.exit(0 if urllib.request.urlopen('http://127.0.0.1:8000/health', timeout=4).status == 200 else 1)"
+CMD ["railquake", "serve", "--host", "0.0.0.0", "--port", "8000"]

@@ -1,0 +1,509 @@
+// railquake dashboard: plain JavaScript over the REST API (bearer token kept in localStorage).
+// Plots use plotly.js served by the API itself (no CDN). Units at the edges: mm, gal, kN, s.
+"use strict";
+
+const state = {
+  token: localStorage.getItem("railquake.token") || "",
+  studyOffset: 0,
+  studyLimit: 20,
+  study: null,        // the open study (GET /studies/{id})
+  casesOffset: 0,
+  casesLimit: 25,
+  pollTimer: null,
+  loadedResultsFor: null,  // study id whose result plots are drawn
+};
+
+const $ = (id) => document.getElementById(id);
+
+class ApiError extends Error {
+  constructor(status, detail) {
+    super(typeof detail === "string" ? detail : JSON.stringify(detail));
+    this.status = status;
+    this.detail = detail;
+  }
+}
+
+async function api(path, options = {}) {
+  const headers = Object.assign({}, options.headers || {});
+  if (state.token) headers["Authorization"] = "Bearer " + state.token;
+  const resp = await fetch(path, Object.assign({}, options, { headers }));
+  if (resp.status === 204) return null;
+  const type = resp.headers.get("content-type") || "";
+  const body = type.includes("json") ? await resp.json() : await resp.text();
+  if (!resp.ok) {
+    const detail = body && body.detail !== undefined ? body.detail : body;
+    throw new ApiError(resp.status, detail);
+  }
+  return body;
+}
+
+function describeError(err) {
+  if (!(err instanceof ApiError)) return String(err);
+  if (Array.isArray(err.detail)) {
+    return err.status + ": " + err.detail
+      .map((d) => (Array.isArray(d.loc) ? d.loc.join(".") + ": " : "") + (d.msg || JSON.stringify(d)))
+      .join("\n");
+  }
+  return err.status + ": " + err.message;
+}
+
+function fmt(x, digits = 3) {
+  if (x === null || x === undefined) return "–";
+  if (typeof x !== "number") return String(x);
+  return Number.isInteger(x) ? String(x) : x.toPrecision(digits);
+}
+
+function el(tag, attrs = {}, children = []) {
+  const e = document.createElement(tag);
+  for (const [k, v] of Object.entries(attrs)) {
+    if (k === "class") e.className = v;
+    else if (k === "text") e.textContent = v;
+    else if (k.startsWith("on")) e.addEventListener(k.slice(2), v);
+    else e.setAttribute(k, v);
+  }
+  for (const c of children) e.appendChild(typeof c === "string" ? document.createTextNode(c) : c);
+  return e;
+}
+
+function fillSelect(select, values, { any = false, format = (v) => fmt(v) } = {}) {
+  const previous = select.value;
+  select.innerHTML = "";
+  if (any) select.appendChild(el("option", { value: "", text: "any" }));
+  for (const v of values) select.appendChild(el("option", { value: String(v), text: format(v) }));
+  if ([...select.options].some((o) => o.value === previous)) select.value = previous;
+}
+
+// ---------------------------------------------------------------- token
+
+function setToken(token) {
+  state.token = token;
+  if (token) localStorage.setItem("railquake.token", token);
+  else localStorage.removeItem("railquake.token");
+}
+
+async function checkToken() {
+  if (!state.token) {
+    $("token-status").textContent = "no token";
+    return false;
+  }
+  try {
+    await loadStudies();
+    $("token-status").textContent = "token accepted";
+    $("token-status").className = "ok";
+    return true;
+  } catch (err) {
+    $("token-status").textContent = err.status === 401 ? "token rejected" : describeError(err);
+    $("token-status").className = "error";
+    return false;
+  }
+}
+
+// ---------------------------------------------------------------- study list
+
+function progressBar(fraction, status) {
+  const pct = Math.max(0, Math.min(100, 100 * (fraction || 0)));
+  const bar = el("div", { class: "progress " + status, title: pct.toFixed(1) + " %" });
+  const fill = el("div", { class: "fill" });
+  fill.style.width = pct.toFixed(1) + "%";
+  bar.appendChild(fill);
+  bar.appendChild(el("span", { class: "label", text: pct.toFixed(0) + " %" }));
+  return bar;
+}
+
+async function loadStudies() {
+  const page = await api(`/studies?limit=${state.studyLimit}&offset=${state.studyOffset}`);
+  const body = $("studies-body");
+  body.innerHTML = "";
+  for (const s of page.items) {
+    const row = el("tr", { class: "study-row", "data-study-id": String(s.id) }, [
+      el("td", { text: String(s.id) }),
+      el("td", {}, [el("a", { href: "#study-" + s.id, class: "study-link", text: s.name })]),
+      el("td", { class: "status " + s.status, text: s.status }),
+      el("td", {}, [progressBar(s.progress, s.status)]),
+      el("td", { text: `${s.n_done} / ${s.n_cases}` }),
+      el("td", { text: new Date(s.created_at).toLocaleString() }),
+    ]);
+    row.addEventListener("click", (ev) => {
+      ev.preventDefault();
+      openStudy(s.id);
+    });
+    body.appendChild(row);
+  }
+  $("studies-table").hidden = page.items.length === 0;
+  $("studies-message").textContent = page.total === 0 ? "No studies yet: submit one below." : "";
+  const last = Math.min(page.offset + page.items.length, page.total);
+  $("studies-page").textContent = page.total ? `${page.offset + 1}–${last} of ${page.total}` : "";
+  $("studies-prev").disabled = page.offset === 0;
+  $("studies-next").disabled = last >= page.total;
+  return page;
+}
+
+// ---------------------------------------------------------------- submit
+
+async function submitStudy(ev) {
+  ev.preventDefault();
+  const out = $("submit-result");
+  out.hidden = false;
+  const file = $("submit-file").files[0];
+  if (!file) {
+    out.textContent = "Choose a study file (.toml or .json) first.";
+    out.className = "message error";
+    return;
+  }
+  const form = new FormData();
+  form.append("file", file);
+  try {
+    const created = await api("/studies/upload", { method: "POST", body: form });
+    out.textContent = `Study ${created.id} created: ${created.n_cases} cases.`;
+    out.className = "message ok";
+    await loadStudies();
+    openStudy(created.id);
+  } catch (err) {
+    out.textContent = describeError(err);
+    out.className = "message error";
+  }
+}
+
+// ---------------------------------------------------------------- one study
+
+function summarise(s) {
+  const box = $("study-summary");
+  box.innerHTML = "";
+  box.appendChild(progressBar(s.progress, s.status));
+  const counts = Object.entries(s.counts || {})
+    .map(([k, v]) => `${k}: ${v}`)
+    .join(" · ");
+  const times = [];
+  if (s.started_at) times.push("started " + new Date(s.started_at).toLocaleString());
+  if (s.finished_at) times.push("finished " + new Date(s.finished_at).toLocaleString());
+  if (s.elapsed_s !== null && s.elapsed_s !== undefined) times.push(`${fmt(s.elapsed_s)} s`);
+  box.appendChild(el("p", { id: "study-status", class: "status " + s.status,
+    text: `${s.status} — ${s.n_done} of ${s.n_cases} cases stored` }));
+  if (counts) box.appendChild(el("p", { class: "muted", text: counts }));
+  if (times.length) box.appendChild(el("p", { class: "muted", text: times.join(", ") }));
+}
+
+async function openStudy(id) {
+  clearTimeout(state.pollTimer);
+  let s;
+  try {
+    s = await api(`/studies/${id}`);
+  } catch (err) {
+    $("study-section").hidden = false;
+    $("study-title").textContent = `Study ${id}`;
+    $("study-summary").textContent = describeError(err);
+    return;
+  }
+  const changed = !state.study || state.study.id !== s.id;
+  state.study = s;
+  $("study-section").hidden = false;
+  $("study-section").dataset.studyId = String(s.id);
+  $("study-title").textContent = `Study ${s.id}: ${s.name}`;
+  summarise(s);
+  const axes = s.axes || {};
+  if (changed) {
+    state.casesOffset = 0;
+    state.loadedResultsFor = null;
+    fillSelect($("spectra-teq"), axes.T_eq || []);
+    fillSelect($("spectra-ws"), axes.w_s || []);
+    fillSelect($("spectra-amp"), axes.amplitudes_gal || []);
+    fillSelect($("cases-teq"), axes.T_eq || [], { any: true });
+    fillSelect($("cases-ws"), axes.w_s || [], { any: true });
+    fillSelect($("ratio-motion"), axes.motions || [], { format: (v) => v });
+    $("history-plot").innerHTML = "";
+  }
+  const finished = !["pending", "running", "queued"].includes(s.status);
+  // Result plots: drawn when the study is opened and redrawn once when it finishes.
+  if (changed || (finished && state.loadedResultsFor !== s.id)) {
+    if (finished) state.loadedResultsFor = s.id;
+    await Promise.all([drawCorrelation(s), drawRatios(s), drawSpectra(s), loadCases()]);
+  }
+  if (!finished) state.pollTimer = setTimeout(() => refreshOpenStudy(), 2000);
+}
+
+async function refreshOpenStudy() {
+  if (!state.study) return;
+  await Promise.all([openStudy(state.study.id), loadStudies().catch(() => null)]);
+}
+
+function notice(container, text) {
+  container.innerHTML = "";
+  container.appendChild(el("p", { class: "muted", text }));
+}
+
+async function drawCorrelation(s) {
+  const box = $("correlation-plots");
+  let data;
+  try {
+    data = await api(`/studies/${s.id}/correlation`);
+  } catch (err) {
+    notice(box, describeError(err));
+    return;
+  }
+  box.innerHTML = "";
+  if (!data.grids.length) {
+    notice(box, "No correlation yet: the study needs both models on a sine suite.");
+    return;
+  }
+  for (const g of data.grids) {
+    const div = el("div", { class: "plot heatmap", id: "heatmap-" + g.amplitude_gal,
+      "data-amplitude": String(g.amplitude_gal) });
+    box.appendChild(div);
+    Plotly.newPlot(div, [{
+      type: "heatmap",
+      x: data.w_s.map(String),
+      y: data.T_eq.map(String),
+      z: g.values,
+      zmin: -1, zmax: 1,
+      colorscale: "RdBu",
+      reversescale: true,
+      text: g.values.map((row) => row.map((v) => (v === null ? "n/a" : v.toFixed(2)))),
+      texttemplate: "%{text}",
+      hovertemplate: "T_eq %{y} s, w_s %{x} kN/m: r = %{z:.3f}<extra></extra>",
+      colorbar: { title: { text: "r" } },
+    }], {
+      title: { text: `${g.amplitude_gal} gal` },
+      xaxis: { title: { text: "w_s (kN/m)" }, type: "category" },
+      yaxis: { title: { text: "T_eq (s)" }, type: "category" },
+      margin: { t: 40, l: 60, r: 20, b: 50 },
+    }, { displaylogo: false, responsive: true });
+  }
+}
+
+async function drawRatios(s) {
+  const box = $("ratio-plot");
+  const motion = $("ratio-motion").value;
+  if (!motion) {
+    notice(box, "No design motions or records in this study.");
+    return;
+  }
+  let data;
+  try {
+    data = await api(`/studies/${s.id}/ratios?motion=${encodeURIComponent(motion)}`);
+  } catch (err) {
+    notice(box, describeError(err));
+    return;
+  }
+  box.innerHTML = "";
+  const g = data.grids[0];
+  if (!g) {
+    notice(box, "No ratios yet for " + motion + ".");
+    return;
+  }
+  const traces = data.T_eq.map((teq, i) => ({
+    type: "scatter", mode: "lines+markers", name: `T_eq ${teq} s`,
+    x: data.w_s, y: g.values[i],
+  }));
+  Plotly.newPlot(box, traces, {
+    title: { text: `${motion}: simplified / detailed` },
+    xaxis: { title: { text: "w_s (kN/m)" } },
+    yaxis: { title: { text: "displacement ratio" } },
+    shapes: [{ type: "line", xref: "paper", x0: 0, x1: 1, y0: 1, y1: 1, line: { dash: "dot" } }],
+    margin: { t: 40, l: 60, r: 20, b: 50 },
+  }, { displaylogo: false, responsive: true });
+}
+
+async function drawSpectra(s) {
+  const box = $("spectra-plot");
+  const q = new URLSearchParams();
+  for (const [key, id] of [["T_eq", "spectra-teq"], ["w_s", "spectra-ws"], ["amplitude", "spectra-amp"]]) {
+    if ($(id).value) q.set(key, $(id).value);
+  }
+  if (!q.has("amplitude")) {
+    notice(box, "No sine suite in this study.");
+    return;
+  }
+  let data;
+  try {
+    data = await api(`/studies/${s.id}/spectra?${q}`);
+  } catch (err) {
+    notice(box, describeError(err));
+    return;
+  }
+  box.innerHTML = "";
+  if (!data.series.length) {
+    notice(box, "No spectra yet.");
+    return;
+  }
+  const traces = data.series.map((sr) => ({
+    type: "scatter", mode: "lines+markers", name: sr.model,
+    x: sr.periods_s, y: sr.max_disp_mm,
+    line: sr.model === "simplified" ? { color: "black" } : { color: "#d62728" },
+  }));
+  Plotly.newPlot(box, traces, {
+    title: { text: `T_eq ${q.get("T_eq")} s, w_s ${q.get("w_s")} kN/m, ${q.get("amplitude")} gal` },
+    xaxis: { title: { text: "T_in (s)" }, type: "log" },
+    yaxis: { title: { text: "max displacement (mm)" } },
+    margin: { t: 40, l: 60, r: 20, b: 50 },
+  }, { displaylogo: false, responsive: true });
+}
+
+async function loadCases() {
+  const s = state.study;
+  if (!s) return;
+  const q = new URLSearchParams({ limit: state.casesLimit, offset: state.casesOffset });
+  for (const [key, id] of [["model", "cases-model"], ["status", "cases-status"],
+    ["T_eq", "cases-teq"], ["w_s", "cases-ws"]]) {
+    if ($(id).value) q.set(key, $(id).value);
+  }
+  const body = $("cases-body");
+  let page;
+  try {
+    page = await api(`/studies/${s.id}/cases?${q}`);
+  } catch (err) {
+    body.innerHTML = "";
+    body.appendChild(el("tr", {}, [el("td", { colspan: "9", text: describeError(err) })]));
+    return;
+  }
+  body.innerHTML = "";
+  for (const c of page.items) {
+    const row = el("tr", { class: "case-row" }, [
+      el("td", { text: String(c.id) }), el("td", { text: c.model }),
+      el("td", { text: fmt(c.T_eq) }), el("td", { text: fmt(c.w_s) }),
+      el("td", { text: c.wave }), el("td", { text: fmt(c.amplitude_gal) }),
+      el("td", { text: fmt(c.period_s) }), el("td", { class: "status " + c.status, text: c.status }),
+      el("td", { text: fmt(c.max_disp_mm) }),
+    ]);
+    row.addEventListener("click", () => drawHistory(c));
+    body.appendChild(row);
+  }
+  const last = Math.min(page.offset + page.items.length, page.total);
+  $("cases-page").textContent = page.total ? `${page.offset + 1}–${last} of ${page.total}` : "none";
+  $("cases-prev").disabled = page.offset === 0;
+  $("cases-next").disabled = last >= page.total;
+}
+
+async function drawHistory(c) {
+  const box = $("history-plot");
+  $("history-message").textContent = `Case ${c.id}: recomputing…`;
+  let data;
+  try {
+    data = await api(`/studies/${state.study.id}/cases/${c.id}/history`);
+  } catch (err) {
+    $("history-message").textContent = describeError(err);
+    return;
+  }
+  const names = Object.keys(data.series);
+  // One subplot per unit: displacements together, accelerations together, forces together.
+  const units = [...new Set(names.map((n) => data.series[n].unit))];
+  const traces = names.map((n) => ({
+    type: "scatter", mode: "lines", name: n, x: data.t_s, y: data.series[n].values,
+    yaxis: "y" + (units.indexOf(data.series[n].unit) + 1 === 1 ? "" : units.indexOf(data.series[n].unit) + 1),
+  }));
+  const layout = {
+    title: { text: `Case ${c.id}: ${c.model}, T_eq ${c.T_eq} s, w_s ${c.w_s} kN/m, ${c.wave}` },
+    grid: { rows: units.length, columns: 1, pattern: "coupled" },
+    height: 220 * units.length + 80,
+    margin: { t: 40, l: 70, r: 20, b: 50 },
+    xaxis: { title: { text: "t (s)" } },
+  };
+  units.forEach((u, i) => {
+    layout["yaxis" + (i === 0 ? "" : i + 1)] = { title: { text: u } };
+  });
+  Plotly.newPlot(box, traces, layout, { displaylogo: false, responsive: true });
+  $("history-message").textContent =
+    `Case ${c.id}: ${data.n_points} of ${data.n_points_full} points (dt ${fmt(data.dt_s)} s).`;
+}
+
+// ---------------------------------------------------------------- pushover
+
+async function drawPushover() {
+  const box = $("pushover-plot");
+  $("pushover-message").textContent = "Computing the vehicle pushover curve…";
+  let data;
+  try {
+    data = await api("/vehicle/pushover");
+  } catch (err) {
+    $("pushover-message").textContent = describeError(err);
+    return;
+  }
+  const traces = Object.entries(data.displacements_mm).map(([name, xs]) => ({
+    type: "scatter", mode: "lines", name, x: xs, y: data.seismic_coefficient,
+  }));
+  Plotly.newPlot(box, traces, {
+    xaxis: { title: { text: "lateral displacement relative to the rail (mm)" } },
+    yaxis: { title: { text: "seismic coefficient (carbody acc. / g)" } },
+    margin: { t: 20, l: 70, r: 20, b: 50 },
+  }, { displaylogo: false, responsive: true });
+  $("pushover-message").textContent = data.note || "";
+}
+
+// ---------------------------------------------------------------- wiring
+
+function wire() {
+  $("token-input").value = state.token;
+  $("token-form").addEventListener("submit", async (ev) => {
+    ev.preventDefault();
+    setToken($("token-input").value.trim());
+    await checkToken();
+  });
+  $("token-clear").addEventListener("click", () => {
+    setToken("");
+    $("token-input").value = "";
+    $("studies-body").innerHTML = "";
+    $("studies-table").hidden = true;
+    $("study-section").hidden = true;
+    $("token-status").textContent = "no token";
+  });
+  $("studies-prev").addEventListener("click", () => {
+    state.studyOffset = Math.max(0, state.studyOffset - state.studyLimit);
+    loadStudies();
+  });
+  $("studies-next").addEventListener("click", () => {
+    state.studyOffset += state.studyLimit;
+    loadStudies();
+  });
+  $("submit-form").addEventListener("submit", submitStudy);
+  for (const id of ["spectra-teq", "spectra-ws", "spectra-amp"]) {
+    $(id).addEventListener("change", () => state.study && drawSpectra(state.study));
+  }
+  $("ratio-motion").addEventListener("change", () => state.study && drawRatios(state.study));
+  $("cases-filter").addEventListener("submit", (ev) => {
+    ev.preventDefault();
+    state.casesOffset = 0;
+    loadCases();
+  });
+  $("cases-prev").addEventListener("click", () => {
+    state.casesOffset = Math.max(0, state.casesOffset - state.casesLimit);
+    loadCases();
+  });
+  $("cases-next").addEventListener("click", () => {
+    state.casesOffset += state.casesLimit;
+    loadCases();
+  });
+  $("study-cancel").addEventListener("click", async () => {
+    try {
+      await api(`/studies/${state.study.id}/cancel`, { method: "POST" });
+    } catch (err) {
+      alert(describeError(err));
+    }
+    refreshOpenStudy();
+  });
+  $("study-delete").addEventListener("click", async () => {
+    if (!confirm(`Delete study ${state.study.id} and its results?`)) return;
+    try {
+      await api(`/studies/${state.study.id}`, { method: "DELETE" });
+      state.study = null;
+      $("study-section").hidden = true;
+    } catch (err) {
+      alert(describeError(err));
+    }
+    loadStudies();
+  });
+  $("study-export").addEventListener("click", async (ev) => {
+    ev.preventDefault();
+    const resp = await fetch(`/studies/${state.study.id}/export.csv`,
+      { headers: { Authorization: "Bearer " + state.token } });
+    const blob = await resp.blob();
+    const a = el("a", { href: URL.createObjectURL(blob), download: `study-${state.study.id}.csv` });
+    a.click();
+  });
+  $("pushover-load").addEventListener("click", drawPushover);
+  // Live progress of the list while any study runs.
+  setInterval(() => {
+    if (state.token && !document.hidden) loadStudies().catch(() => null);
+  }, 5000);
+  if (state.token) checkToken();
+}
+
+document.addEventListener("DOMContentLoaded", wire);
