@@ -1,0 +1,363 @@
+"""The design-earthquake suite: L1, L2-I and L2-II on ground classes G0-G7 (24 motions).
+
+Each motion is a deterministic, spectrum-compatible accelerogram generated against a target
+5 %-damped spectrum kept as package data (``solver/data/design_spectra.csv``: level, ground,
+period_s, sa_gal, provenance). Generation (docs/motions.md):
+
+1. Gaussian white noise from a fixed seed (derived from the motion's name) times a Jennings-type
+   non-stationary envelope (quadratic rise, plateau, exponential decay) sized for the level's
+   5-95 % (Husid) duration.
+2. Frequency-domain spectral matching (the iteration of SIMQKE, Gasparini & Vanmarcke 1976,
+   applied to the enveloped signal's Fourier amplitudes, as in Kaul 1978 / RASCAL): compute the
+   5 %-damped spectrum (:func:`solver.spectrum.elastic`, Nigam-Jennings), scale every Fourier
+   amplitude by the target/computed ratio interpolated at its frequency, keep the phases,
+   repeat until the spectrum is within a tolerance of the target over the matching band.
+3. Baseline correction after every iteration: a low-frequency taper below 0.1 Hz, then the
+   envelope-weighted linear correction that makes the final velocity and displacement zero.
+
+The result is cached on disk (``RAILQUAKE_CACHE_DIR`` or platformdirs' user cache directory
+for "railquake"), keyed by a hash of the target spectrum, the generator settings and
+:data:`GENERATOR_VERSION`. Accelerations are in m/s^2 inside, gal at the edges.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+import math
+import os
+import tempfile
+import zlib
+from collections.abc import Iterable
+from dataclasses import dataclass
+from functools import lru_cache
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from solver.motion import Motion
+from solver.spectrum import elastic
+from solver.units import GAL
+
+GENERATOR_VERSION = "1"
+LEVELS = ("L1", "L2-I", "L2-II")
+GROUNDS = tuple(f"G{i}" for i in range(8))
+NAMES = tuple(f"{lv}/{g}" for lv in LEVELS for g in GROUNDS)
+DT = 0.01  # s, sample interval of the generated motions
+DAMPING = 0.05
+#: matching band (s): wider than the 0.1-3 s acceptance band so its ends are not edge points
+MATCH_PERIODS = np.geomspace(0.04, 5.0, 110)
+TOLERANCE = 0.05  # target relative misfit over the matching band
+MAX_ITER = 40
+FINAL_ITER = 10  # the last iterations match the spectrum only (no envelope step)
+ENVELOPE_WINDOW = 2.0  # s, Hann window of the running mean-square in the envelope step
+HIGHPASS_HZ = (0.05, 0.1)  # cosine taper to zero below the first, full amplitude above the second
+
+
+@dataclass(frozen=True)
+class Envelope:
+    """Jennings-type envelope: (t/t_rise)^2 up to t_rise, 1 up to t_end_plateau, then
+    exp(-decay (t - t_end_plateau)); total length ``duration``. Times in s, decay in 1/s."""
+
+    t_rise: float
+    t_end_plateau: float
+    decay: float
+    duration: float
+
+    def __call__(self, t: np.ndarray) -> np.ndarray:
+        """Envelope values (dimensionless) at times ``t`` (s)."""
+        e = np.ones_like(t)
+        up = t < self.t_rise
+        e[up] = (t[up] / self.t_rise) ** 2
+        down = t > self.t_end_plateau
+        e[down] = np.exp(-self.decay * (t[down] - self.t_end_plateau))
+        return e
+
+
+#: per level: envelope sized for the 5-95 % duration (L2-I long, L2-II short, L1 between)
+ENVELOPES = {
+    "L1": Envelope(t_rise=4.0, t_end_plateau=24.0, decay=0.25, duration=45.0),
+    "L2-I": Envelope(t_rise=6.0, t_end_plateau=43.5, decay=0.2, duration=66.0),
+    "L2-II": Envelope(t_rise=2.0, t_end_plateau=12.0, decay=0.4, duration=32.0),
+}
+
+
+# ---------------------------------------------------------------------------- targets
+@dataclass(frozen=True)
+class Target:
+    """A target spectrum: periods (s), Sa (gal, 5 % damping) and per-row provenance."""
+
+    level: str
+    ground: str
+    periods: np.ndarray
+    sa_gal: np.ndarray
+    provenance: tuple[str, ...]
+
+    def at(self, periods: np.ndarray) -> np.ndarray:
+        """Target Sa (gal) at ``periods`` (s): log-log interpolation, constant beyond the ends."""
+        p = np.asarray(periods, dtype=float)
+        return np.exp(
+            np.interp(np.log(p), np.log(self.periods), np.log(self.sa_gal)),
+        )
+
+    @property
+    def pga_gal(self) -> float:
+        """Target PGA, gal (the Sa row at the shortest period)."""
+        return float(self.sa_gal[0])
+
+    @property
+    def summary(self) -> str:
+        """One provenance string for the 0.1-3 s band (the most common row entry)."""
+        inside = [
+            pr
+            for t, pr in zip(self.periods, self.provenance, strict=True)
+            if 0.1 - 1e-9 <= t <= 3.0 + 1e-9
+        ]
+        return max(set(inside), key=inside.count)
+
+
+def _check_name(name: str) -> tuple[str, str]:
+    if name not in NAMES:
+        raise ValueError(f"name: unknown design motion {name!r}; allowed: {', '.join(NAMES)}")
+    level, ground = name.split("/")
+    return level, ground
+
+
+@lru_cache(maxsize=1)
+def _load_targets() -> dict[tuple[str, str], Target]:
+    text = resources.files("solver").joinpath("data/design_spectra.csv").read_text()
+    rows: dict[tuple[str, str], list[tuple[float, float, str]]] = {}
+    for i, r in enumerate(csv.DictReader(text.splitlines()), start=2):
+        try:
+            key = (r["level"], r["ground"])
+            rows.setdefault(key, []).append(
+                (float(r["period_s"]), float(r["sa_gal"]), r["provenance"])
+            )
+        except (KeyError, ValueError) as exc:  # pragma: no cover - a broken package file
+            raise ValueError(f"design_spectra.csv line {i}: {exc}") from None
+    out = {}
+    for (level, ground), rs in rows.items():
+        rs.sort()
+        out[(level, ground)] = Target(
+            level,
+            ground,
+            np.array([r[0] for r in rs]),
+            np.array([r[1] for r in rs]),
+            tuple(r[2] for r in rs),
+        )
+    missing = [n for n in NAMES if tuple(n.split("/")) not in out]
+    if missing:  # pragma: no cover - a broken package file
+        raise ValueError(f"design_spectra.csv: no target rows for {', '.join(missing)}")
+    return out
+
+
+def target(name: str) -> Target:
+    """The target spectrum of design motion ``name`` (e.g. ``"L2-I/G3"``)."""
+    level, ground = _check_name(name)
+    return _load_targets()[(level, ground)]
+
+
+# ---------------------------------------------------------------------------- generation
+def _integrate(acc: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Velocity and displacement of a piecewise-linear acceleration (exact), from rest."""
+    v = np.concatenate(([0.0], np.cumsum(0.5 * dt * (acc[1:] + acc[:-1]))))
+    inc = v[:-1] * dt + dt * dt * (2.0 * acc[:-1] + acc[1:]) / 6.0
+    d = np.concatenate(([0.0], np.cumsum(inc)))
+    return v, d
+
+
+def _end_values(acc: np.ndarray, dt: float) -> tuple[float, float]:
+    v, d = _integrate(acc, dt)
+    return float(v[-1]), float(d[-1])
+
+
+def baseline_correct(acc: np.ndarray, dt: float, weight: np.ndarray) -> np.ndarray:
+    """Subtract (a + b t) weight(t) so that the final velocity and displacement are zero.
+
+    ``acc`` in m/s^2, ``dt`` in s, ``weight`` a non-negative shape (the envelope) that keeps
+    the correction where the motion is. Returns a new array.
+    """
+    t = np.arange(acc.size) * dt
+    shapes = (weight, t * weight)
+    m = np.array([_end_values(s, dt) for s in shapes]).T  # 2 x 2: rows (v_end, d_end)
+    rhs = np.array(_end_values(acc, dt))
+    a, b = np.linalg.solve(m, rhs)
+    return acc - a * shapes[0] - b * shapes[1]
+
+
+def d5_95(acc: np.ndarray, dt: float) -> float:
+    """5-95 % significant (Husid / Arias-intensity) duration, s."""
+    h = np.concatenate(([0.0], np.cumsum(0.5 * dt * (acc[1:] ** 2 + acc[:-1] ** 2))))
+    if h[-1] <= 0:
+        return 0.0
+    h = h / h[-1]
+    t = np.arange(acc.size) * dt
+    return float(np.interp(0.95, h, t) - np.interp(0.05, h, t))
+
+
+def _envelope_step(acc: np.ndarray, w: np.ndarray, kernel: np.ndarray) -> np.ndarray:
+    """Pull the running RMS of ``acc`` half-way (in log) towards the envelope ``w``."""
+    ms = np.convolve(acc * acc, kernel, mode="same")
+    cur = np.sqrt(np.maximum(ms, 1e-12 * ms.max()))
+    goal = w * math.sqrt(float(np.sum(acc * acc)) / float(np.sum(w * w)))
+    return acc * np.sqrt(goal / cur)
+
+
+def _seed(name: str) -> int:
+    return zlib.crc32(f"railquake-design/{name}/v{GENERATOR_VERSION}".encode())
+
+
+def generate(name: str) -> tuple[np.ndarray, dict]:
+    """Generate design motion ``name`` (no cache). Returns (acc in m/s^2, info dict).
+
+    ``info`` holds ``iterations``, ``max_misfit`` (max |S/target - 1| over 0.1-3 s) and
+    ``d5_95_s``.
+    """
+    level, _ = _check_name(name)
+    tg = target(name)
+    env = ENVELOPES[level]
+    n = int(round(env.duration / DT)) + 1
+    t = np.arange(n) * DT
+    w = env(t)
+    rng = np.random.default_rng(_seed(name))
+    acc = rng.standard_normal(n) * w
+    nfft = 1 << int(math.ceil(math.log2(2 * n)))
+    f = np.fft.rfftfreq(nfft, DT)
+    lo, hi = HIGHPASS_HZ
+    hp = np.clip((f - lo) / (hi - lo), 0.0, 1.0)
+    hp = 0.5 * (1.0 - np.cos(np.pi * hp))
+    fm = 1.0 / MATCH_PERIODS[::-1]  # ascending frequencies
+    goal = tg.at(MATCH_PERIODS) * GAL
+    band = (MATCH_PERIODS >= 0.1 - 1e-9) & (MATCH_PERIODS <= 3.0 + 1e-9)
+    logf = np.log(np.maximum(f, 1e-12))
+    k = int(round(ENVELOPE_WINDOW / DT)) | 1
+    kernel = np.hanning(k + 2)[1:-1]
+    kernel /= kernel.sum()
+    best = (np.inf, acc, 0)
+    for it in range(MAX_ITER + 1):
+        sa = elastic(acc, DT, MATCH_PERIODS, DAMPING).sa
+        ratio = goal / sa
+        err = np.abs(1.0 / ratio - 1.0)
+        misfit = float(np.max(err[band]))
+        if misfit < best[0]:
+            best = (misfit, acc, it)
+        if float(np.max(err)) < TOLERANCE or it == MAX_ITER:
+            break
+        r = np.interp(logf, np.log(fm), ratio[::-1])
+        spec = np.fft.rfft(acc, nfft) * r * hp
+        acc = np.fft.irfft(spec, nfft)[:n]
+        if it < MAX_ITER - FINAL_ITER:
+            acc = _envelope_step(acc, w, kernel)
+        acc = baseline_correct(acc, DT, w)
+    misfit, acc, it = best
+    return acc, {"iterations": it, "max_misfit": misfit, "d5_95_s": d5_95(acc, DT)}
+
+
+# ---------------------------------------------------------------------------- cache
+def cache_dir() -> Path:
+    """Cache directory: ``RAILQUAKE_CACHE_DIR`` if set, else platformdirs' user cache dir."""
+    env = os.environ.get("RAILQUAKE_CACHE_DIR")
+    if env:
+        return Path(env)
+    from platformdirs import user_cache_dir
+
+    return Path(user_cache_dir("railquake"))
+
+
+def cache_key(name: str) -> str:
+    """Hash (hex) of everything that determines motion ``name``."""
+    tg = target(name)
+    env = ENVELOPES[tg.level]
+    doc = {
+        "version": GENERATOR_VERSION,
+        "name": name,
+        "periods": tg.periods.tolist(),
+        "sa_gal": tg.sa_gal.tolist(),
+        "envelope": [env.t_rise, env.t_end_plateau, env.decay, env.duration],
+        "dt": DT,
+        "damping": DAMPING,
+        "match": [MATCH_PERIODS[0], MATCH_PERIODS[-1], MATCH_PERIODS.size],
+        "tol": TOLERANCE,
+        "max_iter": MAX_ITER,
+        "highpass": list(HIGHPASS_HZ),
+        "seed": _seed(name),
+    }
+    return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
+
+
+def _cache_path(name: str) -> Path:
+    return cache_dir() / "design" / f"{name.replace('/', '_')}-{cache_key(name)[:20]}.npz"
+
+
+def _load_or_generate(name: str) -> tuple[np.ndarray, dict]:
+    path = _cache_path(name)
+    if path.is_file():
+        try:
+            with np.load(path) as z:
+                acc = np.array(z["acc"])
+                info = json.loads(str(z["info"]))
+            return acc, info
+        except (OSError, ValueError, KeyError):
+            pass  # unreadable or stale: regenerate and overwrite
+    acc, info = generate(name)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".npz.tmp")
+        with os.fdopen(fd, "wb") as fh:
+            np.savez(fh, acc=acc, info=np.array(json.dumps(info)))
+        os.replace(tmp, path)
+    except OSError:
+        pass  # a read-only cache is not an error: the motion is simply regenerated next time
+    return acc, info
+
+
+def get(name: str) -> Motion:
+    """Design motion ``name`` (``"L1/G0"`` ... ``"L2-II/G7"``; see :data:`NAMES`).
+
+    Returns a :class:`~solver.motion.Motion` (m/s^2, dt = 0.01 s) whose ``meta`` holds
+    ``kind`` ("design"), ``level``, ``ground``, ``pga_gal``, ``target_pga_gal`` (gal),
+    ``d5_95_s`` (s), ``max_misfit`` (max |Sa/target - 1| over 0.1-3 s), ``provenance`` and
+    ``generator_version``. Unknown names raise ValueError listing the allowed values.
+    """
+    level, ground = _check_name(name)
+    tg = target(name)
+    acc, info = _load_or_generate(name)
+    pga = float(np.max(np.abs(acc)) / GAL)
+    meta = {
+        "kind": "design",
+        "level": level,
+        "ground": ground,
+        "pga_gal": pga,
+        "target_pga_gal": tg.pga_gal,
+        "d5_95_s": float(info["d5_95_s"]),
+        "max_misfit": float(info["max_misfit"]),
+        "iterations": int(info["iterations"]),
+        "provenance": tg.summary,
+        "generator_version": GENERATOR_VERSION,
+    }
+    return Motion(acc, DT, name, meta)
+
+
+def _check_choice(field: str, values: Iterable[str], allowed: tuple[str, ...]) -> list[str]:
+    if isinstance(values, str):
+        values = (values,)
+    out = list(values)
+    for v in out:
+        if v not in allowed:
+            raise ValueError(f"{field}: unknown value {v!r}; allowed: {', '.join(allowed)}")
+    return out
+
+
+def design_suite(
+    levels: Iterable[str] = LEVELS, grounds: Iterable[str] = GROUNDS
+) -> dict[str, Motion]:
+    """The design motions for every (level, ground) pair, level-major.
+
+    ``levels`` from ("L1", "L2-I", "L2-II"), ``grounds`` from ("G0", ..., "G7"). Returns a dict
+    name -> :class:`~solver.motion.Motion` (see :func:`get`), e.g. ``suite["L2-I/G3"]``.
+    """
+    lv = _check_choice("levels", levels, LEVELS)
+    gr = _check_choice("grounds", grounds, GROUNDS)
+    return {f"{a}/{b}": get(f"{a}/{b}") for a in lv for b in gr}
