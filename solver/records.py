@@ -1,0 +1,405 @@
+"""Import recorded ground motions: PEER NGA ``.AT2``, K-NET/KiK-net ASCII and plain columns.
+
+:func:`read` (a file), :func:`read_text` and :func:`read_bytes` (an upload) return a
+:class:`~solver.motion.Motion` (acceleration in m/s^2, dt in s). Formats:
+
+``at2``
+    PEER NGA: four header lines (title, event/station, ``ACCELERATION TIME SERIES IN UNITS OF
+    G``, ``NPTS= n, DT= dt SEC`` or the older ``n dt NPTS, DT``), then ``n`` values.
+``knet``
+    K-NET / KiK-net ASCII (NIED): 17 header lines (``Origin Time`` ... ``Memo.``), then integer
+    counts. ``Scale Factor  7845(gal)/8223790`` turns counts into gal; the mean is removed (as
+    NIED does for ``Max. Acc.``, which is kept in ``meta["header_max_acc_gal"]``).
+``two-column``
+    time (s) and acceleration per line, separated by whitespace, comma, semicolon or tab; the
+    time step must be uniform; ``unit`` is required.
+``one-column``
+    one acceleration per line (or several per line, read row by row); ``dt`` and ``unit`` are
+    required.
+
+Lines starting with ``#`` or ``%`` and blank lines are skipped in the column formats, and so is
+one leading header row of names. A bad file raises ``ValueError`` naming the line and what was
+expected; no partial motion is ever returned.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import re
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from solver.motion import MAX_SAMPLES, Motion
+
+FORMATS = ("at2", "knet", "two-column", "one-column")
+
+#: accepted spellings of the acceleration units (case-insensitive) -> solver.units names
+UNIT_ALIASES = {
+    "g": "g",
+    "gal": "gal",
+    "cm/s2": "gal",
+    "cm/s^2": "gal",
+    "cm/s/s": "gal",
+    "cm/sec/sec": "gal",
+    "cm/sec2": "gal",
+    "cm/sec^2": "gal",
+    "m/s2": "m/s2",
+    "m/s^2": "m/s2",
+    "m/s/s": "m/s2",
+    "m/sec/sec": "m/s2",
+}
+
+_NUM = re.compile(r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[EeDd][-+]?\d+)?")
+_SEP = re.compile(r"[,;\t ]+")
+_KNET_HEADER = (
+    "Origin Time",
+    "Lat.",
+    "Long.",
+    "Depth. (km)",
+    "Mag.",
+    "Station Code",
+    "Station Lat.",
+    "Station Long.",
+    "Station Height(m)",
+    "Record Time",
+    "Sampling Freq(Hz)",
+    "Duration Time(s)",
+    "Dir.",
+    "Scale Factor",
+    "Max. Acc. (gal)",
+    "Last Correction",
+    "Memo.",
+)
+
+
+def normalize_unit(unit: str) -> str:
+    """The solver.units name (``"gal"``, ``"m/s2"``, ``"g"``) of an acceleration unit spelling."""
+    key = str(unit).strip().lower().replace(" ", "")
+    if key not in UNIT_ALIASES:
+        raise ValueError(
+            f"unit: unknown acceleration unit {unit!r}; allowed: {', '.join(UNIT_ALIASES)}"
+        )
+    return UNIT_ALIASES[key]
+
+
+# ---------------------------------------------------------------------------- helpers
+def _too_many(lineno: int) -> ValueError:
+    return ValueError(f"line {lineno}: more than {MAX_SAMPLES} samples; at most {MAX_SAMPLES}")
+
+
+def _numbers(line: str, lineno: int) -> list[float]:
+    """Every number on a data line (Fortran E/D exponents allowed); anything else is an error."""
+    vals = _NUM.findall(line)
+    rest = _NUM.sub(" ", line).strip(" \t\r\n,;")
+    if rest:
+        bad = rest.split()[0]
+        what = "NaN/infinite values are not allowed" if bad.lower() in ("nan", "inf") else ""
+        raise ValueError(
+            f"line {lineno}: expected numbers, found {bad!r}" + (f" ({what})" if what else "")
+        )
+    out = [float(v.replace("D", "E").replace("d", "e")) for v in vals]
+    for v in out:
+        if not math.isfinite(v):
+            raise ValueError(f"line {lineno}: {v} is not a finite number")
+    return out
+
+
+def _finish(
+    acc: np.ndarray, dt: float, unit: str, name: str, meta: dict[str, Any], lineno: int
+) -> Motion:
+    if acc.size == 0:
+        raise ValueError(f"line {lineno}: no samples found; expected acceleration values")
+    if acc.size < 2:
+        raise ValueError(f"line {lineno}: only 1 sample found; at least 2 are required")
+    if acc.size > MAX_SAMPLES:
+        raise _too_many(lineno)
+    if not (math.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt: {dt!r} s; the time step must be a finite number > 0 s")
+    return Motion.from_array(acc, dt, unit=unit, name=name, **meta)
+
+
+# ---------------------------------------------------------------------------- formats
+def _parse_at2(lines: list[str], name: str, unit: str | None) -> Motion:
+    if len(lines) < 4:
+        raise ValueError(
+            f"line {len(lines) + 1}: the PEER .AT2 header has 4 lines "
+            "(title, event, units, NPTS/DT)"
+        )
+    head = lines[2].upper()
+    m = re.search(r"UNITS\s+OF\s+(\S+)", head)
+    if "ACCELERATION" not in head or not m:
+        raise ValueError(
+            f"line 3: expected 'ACCELERATION TIME SERIES IN UNITS OF G', found {lines[2].strip()!r}"
+        )
+    file_unit = normalize_unit(m.group(1).rstrip(".,"))
+    if unit is not None and normalize_unit(unit) != file_unit:
+        raise ValueError(f"unit: {unit!r} given, but line 3 of the .AT2 file says {m.group(1)}")
+    m4 = re.search(r"NPTS\s*=\s*(\d+)\s*,?\s*DT\s*=\s*([-+0-9.EeDd]+)", lines[3], re.I)
+    if m4 is None:
+        m4 = re.match(r"\s*(\d+)\s+([-+0-9.EeDd]+)\s+NPTS\s*,\s*DT", lines[3], re.I)
+    if m4 is None:
+        raise ValueError(f"line 4: expected 'NPTS= <n>, DT= <dt> SEC', found {lines[3].strip()!r}")
+    npts = int(m4.group(1))
+    try:
+        dt = float(m4.group(2).replace("D", "E").replace("d", "e"))
+    except ValueError:
+        raise ValueError(f"line 4: DT {m4.group(2)!r} is not a number") from None
+    if not (math.isfinite(dt) and dt > 0):
+        raise ValueError(f"line 4: DT = {m4.group(2)}; expected a time step > 0 s")
+    if npts > MAX_SAMPLES:
+        raise ValueError(f"line 4: NPTS = {npts}; at most {MAX_SAMPLES} samples are allowed")
+    vals: list[float] = []
+    last = 4
+    for i, line in enumerate(lines[4:], start=5):
+        if not line.strip():
+            continue
+        vals.extend(_numbers(line, i))
+        last = i
+        if len(vals) > npts:
+            raise ValueError(f"line {i}: more values than NPTS = {npts} (line 4)")
+    if len(vals) != npts:
+        raise ValueError(
+            f"line {last}: file ends after {len(vals)} values; line 4 declares NPTS = {npts}"
+        )
+    meta = {
+        "kind": "record",
+        "source_format": "at2",
+        "source_unit": file_unit,
+        "title": lines[0].strip(),
+        "event": lines[1].strip(),
+        "npts": npts,
+    }
+    return _finish(np.array(vals), dt, file_unit, name, meta, last)
+
+
+def _parse_knet(lines: list[str], name: str, unit: str | None) -> Motion:
+    if unit is not None and normalize_unit(unit) != "gal":
+        raise ValueError(f"unit: {unit!r} given, but K-NET/KiK-net files are in gal")
+    head: dict[str, str] = {}
+    for k, label in enumerate(_KNET_HEADER):
+        if k >= len(lines) or not lines[k].startswith(label):
+            found = lines[k].strip() if k < len(lines) else "end of file"
+            raise ValueError(
+                f"line {k + 1}: expected the K-NET header field {label!r}, found {found!r}"
+            )
+        head[label] = lines[k][len(label) :].strip()
+    m = re.match(r"([0-9.]+)\s*Hz", head["Sampling Freq(Hz)"], re.I)
+    if not m or float(m.group(1)) <= 0:
+        raise ValueError(
+            f"line 11: expected 'Sampling Freq(Hz) <f>Hz', found {head['Sampling Freq(Hz)']!r}"
+        )
+    dt = 1.0 / float(m.group(1))
+    m = re.match(r"([-+0-9.Ee]+)\s*\(gal\)\s*/\s*([-+0-9.Ee]+)", head["Scale Factor"])
+    try:
+        assert m is not None
+        scale = float(m.group(1)) / float(m.group(2))
+        assert math.isfinite(scale) and scale > 0
+    except (AssertionError, ValueError, ZeroDivisionError):
+        raise ValueError(
+            f"line 14: expected 'Scale Factor <a>(gal)/<b>', found {head['Scale Factor']!r}"
+        ) from None
+    try:
+        max_acc = float(head["Max. Acc. (gal)"])
+    except ValueError:
+        raise ValueError(
+            f"line 15: expected 'Max. Acc. (gal) <value>', found {head['Max. Acc. (gal)']!r}"
+        ) from None
+    vals: list[float] = []
+    last = len(_KNET_HEADER)
+    for i, line in enumerate(lines[len(_KNET_HEADER) :], start=len(_KNET_HEADER) + 1):
+        if not line.strip():
+            continue
+        vals.extend(_numbers(line, i))
+        last = i
+        if len(vals) > MAX_SAMPLES:
+            raise _too_many(i)
+    counts = np.array(vals)
+    acc = counts * scale
+    if acc.size:
+        acc = acc - acc.mean()
+    meta = {
+        "kind": "record",
+        "source_format": "knet",
+        "source_unit": "gal",
+        "station": head["Station Code"],
+        "origin_time": head["Origin Time"],
+        "record_time": head["Record Time"],
+        "direction": head["Dir."],
+        "scale_factor": head["Scale Factor"],
+        "header_max_acc_gal": max_acc,
+    }
+    return _finish(acc, dt, "gal", name, meta, last)
+
+
+def _rows(lines: list[str]) -> tuple[list[tuple[int, list[float]]], int]:
+    """Numeric rows (line number, values) of a column file; skips comments and one header."""
+    rows: list[tuple[int, list[float]]] = []
+    header_seen = False
+    last = 0
+    count = 0
+    for i, raw in enumerate(lines, start=1):
+        line = raw.strip()
+        if not line or line[0] in "#%":
+            continue
+        last = i
+        try:
+            vals = _numbers(_SEP.sub(" ", line), i)
+        except ValueError:
+            if rows or header_seen or not re.match(r"^[\"']?[A-Za-z_]", line):
+                raise
+            header_seen = True  # one leading row of column names
+            continue
+        rows.append((i, vals))
+        count += len(vals)
+        if count > 2 * MAX_SAMPLES:
+            raise _too_many(i)
+    return rows, last
+
+
+def _parse_two_column(lines: list[str], name: str, dt: float | None, unit: str | None) -> Motion:
+    if unit is None:
+        raise ValueError("unit: required for a two-column file (gal, m/s2 or g)")
+    u = normalize_unit(unit)
+    rows, last = _rows(lines)
+    if len(rows) > MAX_SAMPLES:
+        raise _too_many(rows[MAX_SAMPLES][0])
+    for i, vals in rows:
+        if len(vals) != 2:
+            raise ValueError(
+                f"line {i}: expected 2 columns (time s, acceleration {unit}), found {len(vals)}"
+            )
+    if len(rows) < 2:
+        raise ValueError(f"line {last}: no samples found; expected rows of time and acceleration")
+    t = np.array([v[0] for _, v in rows])
+    a = np.array([v[1] for _, v in rows])
+    steps = np.diff(t)
+    step = float(steps[0])
+    if not step > 0:
+        raise ValueError(f"line {rows[1][0]}: time must increase; found {t[0]} then {t[1]}")
+    bad = np.flatnonzero(np.abs(steps - step) > 1e-3 * step)
+    if bad.size:
+        j = int(bad[0])
+        raise ValueError(
+            f"line {rows[j + 1][0]}: time step {steps[j]:g} s differs from {step:g} s; "
+            "a uniform time step is required"
+        )
+    step = (t[-1] - t[0]) / (t.size - 1)  # the mean step: best estimate of dt
+    if dt is not None and abs(dt - step) > 1e-3 * step:
+        raise ValueError(f"dt: {dt} s given, but the time column steps by {step:g} s")
+    meta = {"kind": "record", "source_format": "two-column", "source_unit": u, "t0_s": t[0]}
+    return _finish(a, float(step), u, name, meta, last)
+
+
+def _parse_one_column(lines: list[str], name: str, dt: float | None, unit: str | None) -> Motion:
+    if dt is None:
+        raise ValueError("dt: required for a one-column file (the time step, s)")
+    if unit is None:
+        raise ValueError("unit: required for a one-column file (gal, m/s2 or g)")
+    u = normalize_unit(unit)
+    dt = float(dt)
+    if not (math.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt: {dt!r} s; the time step must be a finite number > 0 s")
+    rows, last = _rows(lines)
+    vals: list[float] = []
+    for i, v in rows:
+        vals.extend(v)
+        if len(vals) > MAX_SAMPLES:
+            raise _too_many(i)
+    meta = {"kind": "record", "source_format": "one-column", "source_unit": u}
+    return _finish(np.array(vals), dt, u, name, meta, last)
+
+
+# ---------------------------------------------------------------------------- public API
+def detect(text: str) -> str:
+    """Guess the format of a record's text: one of :data:`FORMATS`."""
+    lines = text.splitlines()
+    first = lines[0].strip() if lines else ""
+    if first.startswith("Origin Time"):
+        return "knet"
+    if len(lines) >= 4 and (first.upper().startswith("PEER") or re.search(r"NPTS", lines[3], re.I)):
+        return "at2"
+    try:
+        rows, _ = _rows(lines[:50])
+    except ValueError:
+        rows = []
+    if rows and all(len(v) == 2 for _, v in rows):
+        return "two-column"
+    return "one-column"
+
+
+def read_text(
+    text: str,
+    name: str = "",
+    format: str | None = None,
+    dt: float | None = None,
+    unit: str | None = None,
+) -> Motion:
+    """Parse a record from its text (see the module docstring for the formats).
+
+    ``format`` is one of :data:`FORMATS` or None (detect); ``dt`` in s and ``unit`` (gal, m/s2,
+    g, cm/s2 ...) are needed for the column formats. The returned motion's ``meta`` holds
+    ``kind`` ("record"), ``source_format``, ``source_unit`` and format-specific header fields.
+    """
+    fmt = detect(text) if format is None else str(format).lower()
+    if fmt not in FORMATS:
+        raise ValueError(f"format: unknown record format {format!r}; allowed: {', '.join(FORMATS)}")
+    if dt is not None:
+        dt = float(dt)
+        if not (math.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt: {dt!r} s; the time step must be a finite number > 0 s")
+    if unit is not None:
+        normalize_unit(unit)
+    lines = text.splitlines()
+    if fmt == "at2":
+        return _parse_at2(lines, name, unit)
+    if fmt == "knet":
+        return _parse_knet(lines, name, unit)
+    if fmt == "two-column":
+        return _parse_two_column(lines, name, dt, unit)
+    return _parse_one_column(lines, name, dt, unit)
+
+
+def read_bytes(
+    data: bytes,
+    name: str = "",
+    format: str | None = None,
+    dt: float | None = None,
+    unit: str | None = None,
+) -> Motion:
+    """Parse an uploaded record (bytes; UTF-8, else Latin-1). ``meta["sha256"]`` hashes ``data``.
+
+    Arguments as :func:`read_text`. Binary content raises ValueError.
+    """
+    if b"\x00" in data:
+        raise ValueError("line 1: binary content; expected a text record file")
+    try:
+        text = data.decode("utf-8-sig")
+    except UnicodeDecodeError:
+        text = data.decode("latin-1")
+    m = read_text(text, name=name, format=format, dt=dt, unit=unit)
+    m.meta["sha256"] = hashlib.sha256(data).hexdigest()
+    return m
+
+
+def read(
+    path: str | Path,
+    format: str | None = None,
+    dt: float | None = None,
+    unit: str | None = None,
+) -> Motion:
+    """Read a record file; the motion is named after the file. Arguments as :func:`read_text`."""
+    p = Path(path)
+    m = read_bytes(p.read_bytes(), name=p.name, format=format, dt=dt, unit=unit)
+    m.meta["path"] = str(p)
+    return m
+
+
+def pga_check(motion: Motion) -> float | None:
+    """For a K-NET motion: PGA (gal) / header ``Max. Acc.`` - 1; None for other formats."""
+    ref = motion.meta.get("header_max_acc_gal")
+    if not ref:
+        return None
+    return motion.pga_gal / float(ref) - 1.0
