@@ -111,3 +111,127 @@ def elastic(acc_m_s2: Any, dt: float, periods: Any, damping: float = 0.05) -> Sp
     sa = np.empty(ps.size)
     _nigam_jennings(ag, float(dt), ps, float(damping), sd, sv, sa)
     return Spectrum(ps, float(damping), sd, sv, sa)
+
+
+def of_motion(motion: Any, periods: Any, damping: float = 0.05) -> Spectrum:
+    """Elastic spectrum of a :class:`~solver.motion.Motion` (periods in s); see :func:`elastic`."""
+    return elastic(motion.acc, motion.dt, periods, damping)
+
+
+# ---------------------------------------------------------------------------- inelastic
+@dataclass(frozen=True)
+class InelasticSpectrum:
+    """Constant-ductility spectrum of a hysteretic SDOF over ``periods`` (s).
+
+    ``k_hy`` is the required yield seismic coefficient P_y / (M g) (dimensionless) for the
+    target ``ductility`` mu = max|u| / d_y; ``disp_m`` the peak displacement (m) at that
+    strength; ``achieved`` the ductility actually reached (within the bisection tolerance);
+    ``k_elastic`` = omega^2 max|u_elastic| / g, the strength that keeps the SDOF elastic.
+    """
+
+    periods: np.ndarray
+    ductility: float
+    damping: float
+    hysteresis: str
+    k_hy: np.ndarray
+    disp_m: np.ndarray
+    achieved: np.ndarray
+    k_elastic: np.ndarray
+
+    @property
+    def yield_acc_gal(self) -> np.ndarray:
+        """Required yield acceleration k_hy g, gal."""
+        return self.k_hy * G_STD * 100.0
+
+
+G_STD = 9.80665  # m/s^2 (solver.units.G; repeated here to keep this module import-light)
+
+
+def _peak_disp(ag, dt, omega, zeta, k, kind, k_hmax_ratio):
+    """Peak |u| (m) of a unit-mass SDOF with yield coefficient k under ag (m/s^2)."""
+    from solver import hysteresis as hy
+    from solver.simplified import MAX_ITER, TOL, sdof_kernel
+
+    K1 = omega * omega
+    P = hy.make_params(kind, K1, k * G_STD, k_hmax_ratio * k * G_STD, k2_ratio=0.1, k3_ratio=1e-3)
+    out = sdof_kernel(ag, dt, 1.0, 2.0 * zeta * omega, P, TOL, MAX_ITER, False, np.zeros((5, 0)))
+    if out[0] != 0:
+        raise RuntimeError(f"SDOF did not converge (T = {2 * math.pi / omega:.3g} s, k = {k:.3g})")
+    return out[2]
+
+
+def constant_ductility(
+    acc_m_s2: Any,
+    dt: float,
+    periods: Any,
+    ductility: float,
+    damping: float = 0.05,
+    hysteresis: str = "standard",
+    k_hmax_ratio: float = 1.2,
+    solver_dt: float | None = None,
+    rtol: float = 1e-3,
+) -> InelasticSpectrum:
+    """Required yield seismic coefficient for a target ductility (constant-ductility spectrum).
+
+    The SDOF is the structure model of :mod:`solver.structure` per unit mass: initial period T
+    (s), K2 = K1/10 after yield, maximum force ``k_hmax_ratio`` x yield (railquake's default
+    0.6/0.5), K3 = K1/1000 beyond, ``hysteresis`` "standard", "bilinear" or "linear", viscous
+    damping ``damping`` on K1, integrated by :func:`solver.simplified.sdof_kernel` (Newmark,
+    Newton) at ``solver_dt`` (default min(dt, T/100, 0.005 s)). ``ductility`` mu >= 1.
+
+    For each period the strength is scanned downwards from the elastic strength and the largest
+    k_hy whose ductility reaches mu is bracketed, then bisected to relative width ``rtol``
+    (the usual convention when several strengths give the same ductility).
+    """
+    ag0 = np.ascontiguousarray(acc_m_s2, dtype=np.float64).ravel()
+    ps = np.atleast_1d(np.asarray(periods, dtype=np.float64))
+    if ps.size == 0 or not np.all(np.isfinite(ps)) or np.any(ps <= 0):
+        raise ValueError("periods: need at least one finite period > 0 s")
+    elastic(ag0, dt, ps[:1], damping)  # validates acc, dt and damping
+    mu = float(ductility)
+    if not (math.isfinite(mu) and mu >= 1.0):
+        raise ValueError(f"ductility: {ductility!r}; must be a finite number >= 1")
+    if hysteresis not in ("standard", "bilinear", "linear"):
+        raise ValueError(
+            f"hysteresis: unknown type {hysteresis!r}; allowed: standard, bilinear, linear"
+        )
+    if not (math.isfinite(k_hmax_ratio) and k_hmax_ratio >= 1.0):
+        raise ValueError(f"k_hmax_ratio: {k_hmax_ratio!r}; must be >= 1 (maximum >= yield)")
+    if not (0 < rtol < 0.5):
+        raise ValueError(f"rtol: {rtol!r}; must be in (0, 0.5)")
+    t_in = np.arange(ag0.size) * dt
+    k_out, d_out, a_out, ke_out = (np.empty(ps.size) for _ in range(4))
+    for j, T in enumerate(ps):
+        h = min(dt, T / 100.0, 0.005) if solver_dt is None else float(solver_dt)
+        n = int(math.floor(t_in[-1] / h + 1e-9)) + 1
+        ag = ag0 if h == dt else np.interp(np.arange(n) * h, t_in, ag0)
+        w = 2.0 * math.pi / T
+        u_el = _peak_disp(ag, h, w, damping, 1.0, "linear", 1.0)
+        ke = w * w * u_el / G_STD
+        ke_out[j] = ke
+
+        def mu_of(k, ag=ag, h=h, w=w):
+            return _peak_disp(ag, h, w, damping, k, hysteresis, k_hmax_ratio) * w * w / (k * G_STD)
+
+        if hysteresis == "linear" or mu <= 1.0:
+            k, m_k = ke / mu, mu
+        else:
+            hi, lo = ke, ke * 0.85
+            m_lo = mu_of(lo)
+            while m_lo < mu:
+                hi, lo = lo, lo * 0.85
+                if lo < ke * 1e-4:
+                    raise RuntimeError(f"T = {T:g} s: ductility {mu} not reached above k = {lo:g}")
+                m_lo = mu_of(lo)
+            while hi / lo - 1.0 > rtol:
+                mid = math.sqrt(hi * lo)
+                m_mid = mu_of(mid)
+                if m_mid >= mu:
+                    lo, m_lo = mid, m_mid
+                else:
+                    hi = mid
+            k, m_k = lo, m_lo
+        k_out[j] = k
+        a_out[j] = m_k
+        d_out[j] = m_k * k * G_STD / (w * w)
+    return InelasticSpectrum(ps, mu, float(damping), hysteresis, k_out, d_out, a_out, ke_out)
