@@ -61,3 +61,38 @@ class Result:
         for k, v in self.extra.items():
             out[k] = v
         return out
+
+
+@dataclass
+class DetailedResult(Result):
+    """Result of the detailed (31-DOF car) model: the :class:`Result` fields plus the car's.
+
+    Relative displacements are lateral, to the rail (= the structure), m; accelerations are
+    absolute, m/s^2; forces N (per wheel for creep, per wheelset for the flange). Wheel loads
+    are the tread (Hertz) loads Q; ``min_wheel_load_ratio`` is min Q/Q0 over the 8 wheels and
+    the run, at ``min_wheel_load_time_s`` (s) on wheel ``min_wheel_load_wheel`` (0-7: wheelset
+    i // 2, even = left); ``unloaded_time_s`` is the first time a wheel load reached zero (NaN
+    if never). ``max_rel_wheel_rail_m``: peak |lateral wheel-rail displacement| at the contact
+    points (the derailment criterion). ``max_creep_utilisation``: peak creep force / (mu Q)
+    (never above 1). ``history`` (``record=True``) adds ``rel_disp_carbody``,
+    ``rel_disp_truck`` (front truck), ``rel_disp_wheelset`` (first wheelset),
+    ``acc_carbody_abs``, ``acc_truck_abs``, ``acc_wheelset_abs``, ``flange_force`` and
+    ``creep_force_lateral`` (first wheelset, lateral force on it from the rail, N),
+    ``rail_lateral_force`` (sum of all wheel-rail lateral forces on the rail, N),
+    ``min_wheel_load_ratio`` and ``wheel_load_ratio_0`` ... ``_7``.
+    """
+
+    max_rel_disp_carbody_m: float = 0.0
+    max_rel_disp_truck_m: float = 0.0
+    max_rel_disp_wheelset_m: float = 0.0
+    max_carbody_acc_m_s2: float = 0.0
+    max_flange_force_N: float = 0.0
+    max_creep_force_N: float = 0.0
+    min_wheel_load_ratio: float = 1.0
+    min_wheel_load_time_s: float = 0.0
+    min_wheel_load_wheel: int = -1
+    unloaded_time_s: float = float("nan")
+    max_rel_wheel_rail_m: float = 0.0
+    max_creep_utilisation: float = 0.0
+    max_newton_iterations: int = 0
+    keep_on_track: bool = False
