@@ -1,0 +1,121 @@
+"""The FastAPI app: ``create_app()`` wires settings, the store, the routes and the dashboard.
+
+Routes are thin: they parse the request, call :mod:`service.queries` (or the pipeline's submit and
+cancel functions) and shape the answer. Units at the edges: mm, gal, kN, kN/m, s.
+"""
+
+from __future__ import annotations
+
+from importlib import resources
+from importlib.metadata import PackageNotFoundError
+from importlib.metadata import version as _pkg_version
+from pathlib import Path
+
+from fastapi import FastAPI
+from fastapi.responses import FileResponse, RedirectResponse
+from fastapi.staticfiles import StaticFiles
+from pydantic import Field
+from sqlalchemy import Engine
+from sqlalchemy.orm import Session, sessionmaker
+
+from service.settings import Settings
+
+DASHBOARD_DIR = Path(__file__).resolve().parents[1] / "dashboard"
+
+
+class ApiSettings(Settings):
+    """The service settings plus the HTTP API's own bounds (same ``RAILQUAKE_`` env prefix)."""
+
+    #: largest accepted upload (motion file or study file), bytes
+    max_upload_bytes: int = Field(default=20 * 1024 * 1024, ge=1024)
+    #: most points a recomputed time history returns (decimated beyond)
+    history_max_points: int = Field(default=5000, ge=10, le=100_000)
+    #: largest page of a list endpoint
+    max_page_size: int = Field(default=500, ge=1)
+
+
+def railquake_version() -> str:
+    """The installed railquake version ("0+unknown" when not installed)."""
+    try:
+        return _pkg_version("railquake")
+    except PackageNotFoundError:  # pragma: no cover - running from a bare checkout
+        return "0+unknown"
+
+
+def plotly_js_path() -> Path:
+    """Path of the plotly.js bundle shipped inside the installed ``plotly`` Python package."""
+    path = Path(str(resources.files("plotly") / "package_data" / "plotly.min.js"))
+    if not path.is_file():  # pragma: no cover - a broken plotly install
+        raise FileNotFoundError(f"plotly.min.js not found at {path}; reinstall the plotly package")
+    return path
+
+
+def open_store(settings: Settings) -> tuple[Engine, sessionmaker[Session]]:
+    """The engine and session factory for ``settings.resolved_database_url`` (migrated)."""
+    from service import db
+
+    url = settings.resolved_database_url
+    engine = db.get_engine(url, upgrade_schema=settings.auto_upgrade)
+    return engine, db.session_factory(url)
+
+
+def create_app(
+    settings: Settings | None = None,
+    engine: Engine | None = None,
+) -> FastAPI:
+    """Build the railquake API.
+
+    ``settings`` defaults to :class:`ApiSettings` read from the environment; ``engine`` (a
+    SQLAlchemy engine) defaults to one opened on ``settings.resolved_database_url``.
+    """
+    from service.api import routes_health, routes_motions, routes_studies, routes_vehicle
+
+    if settings is None:
+        settings = ApiSettings()
+    elif not isinstance(settings, ApiSettings):
+        settings = ApiSettings(**settings.model_dump())
+    if engine is None:
+        engine, factory = open_store(settings)
+    else:
+        factory = sessionmaker(engine, expire_on_commit=False)
+
+    app = FastAPI(
+        title="railquake",
+        version=railquake_version(),
+        summary="Parametric studies of seismic train-structure interaction over HTTP.",
+        description=(
+            "Submit studies (grids of structures x suites of motions run with the detailed and "
+            "the simplified train model), watch them run and query their results. Every "
+            "endpoint but `/health` and these docs needs `Authorization: Bearer <token>` "
+            "(`railquake token create NAME`). Units: mm, gal, kN, kN/m, s."
+        ),
+    )
+    app.state.settings = settings
+    app.state.engine = engine
+    app.state.sessionmaker = factory
+
+    app.include_router(routes_health.router)
+    app.include_router(routes_studies.router)
+    app.include_router(routes_motions.router)
+    app.include_router(routes_vehicle.router)
+
+    plotly_js = plotly_js_path()
+
+    @app.get("/", include_in_schema=False)
+    def dashboard_index() -> FileResponse:
+        return FileResponse(DASHBOARD_DIR / "index.html", media_type="text/html")
+
+    @app.get("/dashboard", include_in_schema=False)
+    def dashboard_redirect() -> RedirectResponse:
+        return RedirectResponse("/")
+
+    @app.get("/dashboard/plotly.min.js", include_in_schema=False)
+    def dashboard_plotly() -> FileResponse:
+        return FileResponse(
+            plotly_js,
+            media_type="text/javascript",
+            headers={"Cache-Control": "public, max-age=86400"},
+        )
+
+    app.mount("/dashboard", StaticFiles(directory=DASHBOARD_DIR), name="dashboard")
+    return app

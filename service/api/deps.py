@@ -1,0 +1,85 @@
+"""FastAPI dependencies: settings, engine, a database session per request and the caller (owner).
+
+``CurrentOwner`` resolves ``Authorization: Bearer <token>`` to the token's owner and answers 401
+without a valid token. Routes look rows up *with* the owner, so another owner's ids answer 404
+exactly like ids that do not exist (:func:`not_found`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from typing import Annotated
+
+from fastapi import Depends, HTTPException, Request, status
+from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+from sqlalchemy import Engine
+from sqlalchemy.orm import Session
+
+from service.api import auth
+from service.settings import Settings
+
+bearer_scheme = HTTPBearer(
+    auto_error=False,
+    scheme_name="bearer",
+    description="An API token from `railquake token create NAME`.",
+)
+
+
+def get_app_settings(request: Request) -> Settings:
+    """The application's settings (an :class:`~service.api.app.ApiSettings`)."""
+    return request.app.state.settings
+
+
+def get_engine(request: Request) -> Engine:
+    """The application's SQLAlchemy engine."""
+    return request.app.state.engine
+
+
+def get_session(request: Request) -> Iterator[Session]:
+    """A session for one request: committed when the route returns, rolled back on an error."""
+    session: Session = request.app.state.sessionmaker()
+    try:
+        yield session
+        session.commit()
+    except BaseException:
+        session.rollback()
+        raise
+    finally:
+        session.close()
+
+
+SessionDep = Annotated[Session, Depends(get_session)]
+SettingsDep = Annotated[Settings, Depends(get_app_settings)]
+
+
+def unauthorized(detail: str) -> HTTPException:
+    """A 401 with the ``WWW-Authenticate: Bearer`` challenge."""
+    return HTTPException(
+        status_code=status.HTTP_401_UNAUTHORIZED,
+        detail=detail,
+        headers={"WWW-Authenticate": "Bearer"},
+    )
+
+
+def current_owner(
+    session: SessionDep,
+    credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(bearer_scheme)],
+) -> str:
+    """The owner of the presented bearer token; 401 when it is missing or unknown."""
+    if credentials is None or credentials.scheme.lower() != "bearer":
+        raise unauthorized("missing bearer token: send 'Authorization: Bearer <token>'")
+    token = credentials.credentials.strip()
+    if not token or len(token) > 512:
+        raise unauthorized("invalid bearer token")
+    owner = auth.owner_for_token(session, token)
+    if owner is None:
+        raise unauthorized("invalid bearer token")
+    return owner
+
+
+CurrentOwner = Annotated[str, Depends(current_owner)]
+
+
+def not_found(kind: str, ident: object) -> HTTPException:
+    """The 404 for a missing id *or* another owner's id (the two are indistinguishable)."""
+    return HTTPException(status_code=status.HTTP_404_NOT_FOUND, detail=f"{kind} {ident} not found")

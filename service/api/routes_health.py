@@ -1,0 +1,89 @@
+"""``GET /health``: is the database reachable, and the broker (when one is configured)?"""
+
+from __future__ import annotations
+
+import time
+from typing import Annotated
+
+from fastapi import APIRouter, Depends, Response
+from pydantic import BaseModel
+from sqlalchemy import text
+
+from service.api.deps import get_app_settings, get_engine
+
+router = APIRouter(tags=["health"])
+
+
+class Check(BaseModel):
+    """One dependency's state: ``ok`` or not, the time the probe took (ms) and the error if any."""
+
+    ok: bool
+    latency_ms: float
+    detail: str | None = None
+
+
+class Health(BaseModel):
+    """Health of the service: ``status`` is ``ok`` when every configured dependency answers."""
+
+    status: str
+    version: str
+    database: Check
+    broker: Check | None
+    executor: str
+
+
+def _probe(fn) -> Check:  # type: ignore[no-untyped-def]
+    t0 = time.perf_counter()
+    try:
+        fn()
+        return Check(ok=True, latency_ms=1e3 * (time.perf_counter() - t0))
+    except Exception as exc:  # noqa: BLE001 - any failure means "not reachable"
+        return Check(
+            ok=False,
+            latency_ms=1e3 * (time.perf_counter() - t0),
+            detail=f"{type(exc).__name__}: {exc}"[:300],
+        )
+
+
+@router.get(
+    "/health",
+    response_model=Health,
+    responses={503: {"model": Health, "description": "a dependency does not answer"}},
+)
+def health(
+    response: Response,
+    engine: Annotated[object, Depends(get_engine)],
+    settings: Annotated[object, Depends(get_app_settings)],
+) -> Health:
+    """Database (``SELECT 1``) and broker (Redis ``PING``) reachability; 503 when one fails."""
+    from service.api.app import railquake_version
+
+    def db_ping() -> None:
+        with engine.connect() as conn:  # type: ignore[attr-defined]
+            conn.execute(text("SELECT 1"))
+
+    database = _probe(db_ping)
+    broker = None
+    url = getattr(settings, "broker_url", None)
+    if url:
+
+        def broker_ping() -> None:
+            import redis
+
+            client = redis.Redis.from_url(url, socket_timeout=2.0, socket_connect_timeout=2.0)
+            try:
+                client.ping()
+            finally:
+                client.close()
+
+        broker = _probe(broker_ping)
+    ok = database.ok and (broker is None or broker.ok)
+    if not ok:
+        response.status_code = 503
+    return Health(
+        status="ok" if ok else "unavailable",
+        version=railquake_version(),
+        database=database,
+        broker=broker,
+        executor="celery" if url else "local",
+    )

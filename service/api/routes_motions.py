@@ -1,0 +1,244 @@
+"""``/motions``: upload a recorded ground motion (multipart), list them, read one with its spectrum.
+
+Uploads are parsed by :func:`solver.records.read_bytes` (PEER ``.AT2``, K-NET/KiK-net ASCII, two-
+or one-column text); a file it rejects answers 422 with the parser's message (it names the line).
+Samples are stored once, as little-endian float64 in m/s^2; a study refers to them by id.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from datetime import datetime
+from typing import Annotated, Any, Literal
+
+import numpy as np
+from fastapi import APIRouter, File, Form, HTTPException, Query, UploadFile, status
+from pydantic import BaseModel
+from sqlalchemy import func, select
+
+from service.api.deps import CurrentOwner, SessionDep, SettingsDep, not_found
+from service.models import MotionRow
+
+router = APIRouter(prefix="/motions", tags=["motions"])
+
+Format = Literal["at2", "knet", "two-column", "one-column"]
+
+
+class MotionOut(BaseModel):
+    """A stored motion's metadata (no samples). dt and duration in s, PGA in gal."""
+
+    id: int
+    name: str
+    kind: str
+    dt_s: float
+    n: int
+    duration_s: float
+    pga_gal: float | None
+    source_format: str | None
+    source_unit: str | None
+    sha256: str
+    created_at: datetime
+
+
+class MotionPage(BaseModel):
+    """One page of the caller's motions, newest first."""
+
+    items: list[MotionOut]
+    total: int
+    limit: int
+    offset: int
+
+
+class MotionSpectrum(BaseModel):
+    """Elastic response spectrum of the motion (Nigam-Jennings): periods s, Sd mm, Sv cm/s,
+    Sa gal (absolute acceleration)."""
+
+    damping: float
+    periods_s: list[float]
+    sd_mm: list[float]
+    sv_cm_s: list[float]
+    sa_gal: list[float]
+
+
+class MotionDetail(MotionOut):
+    """Metadata, header fields from the source file and the elastic response spectrum."""
+
+    meta: dict[str, Any]
+    spectrum: MotionSpectrum
+
+
+def _out(row: Any) -> MotionOut:
+    meta = row.meta or {}
+    return MotionOut(
+        id=row.id,
+        name=row.name,
+        kind=row.kind,
+        dt_s=row.dt,
+        n=row.n,
+        duration_s=(row.n - 1) * row.dt,
+        pga_gal=meta.get("pga_gal"),
+        source_format=row.source_format,
+        source_unit=meta.get("source_unit"),
+        sha256=row.sha256,
+        created_at=row.created_at,
+    )
+
+
+def _jsonable(meta: dict[str, Any]) -> dict[str, Any]:
+    """The parser's metadata as plain JSON (numpy scalars to numbers, the rest to strings)."""
+
+    def conv(x: Any) -> Any:
+        if isinstance(x, np.generic):
+            x = x.item()
+        if isinstance(x, float) and not math.isfinite(x):
+            return None
+        return x if isinstance(x, (int, float, str, bool, type(None))) else str(x)
+
+    return json.loads(json.dumps({str(k): v for k, v in meta.items()}, default=conv))
+
+
+def _unprocessable(field: str, message: str) -> HTTPException:
+    return HTTPException(
+        status_code=status.HTTP_422_UNPROCESSABLE_CONTENT,
+        detail=[{"loc": ["body", field], "msg": message, "type": "value_error"}],
+    )
+
+
+async def _read_bounded(upload: UploadFile, limit: int) -> bytes:
+    """The upload's bytes; 413 as soon as more than ``limit`` bytes arrive."""
+    chunks: list[bytes] = []
+    size = 0
+    while True:
+        chunk = await upload.read(1 << 20)
+        if not chunk:
+            break
+        size += len(chunk)
+        if size > limit:
+            raise HTTPException(
+                status_code=status.HTTP_413_CONTENT_TOO_LARGE,
+                detail=f"file: larger than the upload bound of {limit} bytes "
+                "(RAILQUAKE_MAX_UPLOAD_BYTES)",
+            )
+        chunks.append(chunk)
+    return b"".join(chunks)
+
+
+@router.post(
+    "",
+    status_code=status.HTTP_201_CREATED,
+    response_model=MotionOut,
+    responses={
+        413: {"description": "the file exceeds the upload bound"},
+        422: {"description": "the parser's message for a bad file, or a bad field"},
+    },
+)
+async def upload_motion(
+    owner: CurrentOwner,
+    session: SessionDep,
+    settings: SettingsDep,
+    file: Annotated[UploadFile, File(description="the record file (.AT2, K-NET ASCII, text)")],
+    format: Annotated[
+        Format | None, Form(description="record format; detected from the content when omitted")
+    ] = None,
+    dt: Annotated[
+        float | None, Form(gt=0, le=10, description="sample interval, s (column formats)")
+    ] = None,
+    unit: Annotated[
+        str | None,
+        Form(max_length=16, description="acceleration unit: gal, m/s2, g, cm/s2 (column formats)"),
+    ] = None,
+    name: Annotated[
+        str | None, Form(max_length=200, description="a label (default: the file name)")
+    ] = None,
+) -> MotionOut:
+    """Store a recorded ground motion; 201 with its metadata."""
+    from solver import records
+
+    data = await _read_bounded(file, settings.max_upload_bytes)  # type: ignore[attr-defined]
+    label = (name or file.filename or "record").strip()[:200] or "record"
+    try:
+        motion = records.read_bytes(data, name=label, format=format, dt=dt, unit=unit)
+    except ValueError as exc:
+        raise _unprocessable("file", str(exc)) from None
+    samples = np.ascontiguousarray(motion.acc, dtype="<f8").tobytes()
+    meta = _jsonable(dict(motion.meta))
+    meta["pga_gal"] = float(motion.pga_gal)
+    meta.setdefault("file_sha256", hashlib.sha256(data).hexdigest())
+    row = MotionRow(
+        owner=owner,
+        name=label,
+        kind="record",
+        dt=float(motion.dt),
+        n=int(motion.acc.size),
+        dtype="<f8",
+        samples=samples,
+        units="m/s2",
+        source_format=str(motion.meta.get("source_format") or format or "") or None,
+        sha256=hashlib.sha256(samples).hexdigest(),
+        meta=meta,
+    )
+    session.add(row)
+    session.flush()
+    return _out(row)
+
+
+@router.get("", response_model=MotionPage)
+def list_motions(
+    owner: CurrentOwner,
+    session: SessionDep,
+    limit: Annotated[int, Query(ge=1, le=500)] = 50,
+    offset: Annotated[int, Query(ge=0, le=10_000_000)] = 0,
+) -> MotionPage:
+    """The caller's motions, newest first."""
+    cols = [c for c in MotionRow.__table__.c if c.name != "samples"]
+    total = session.scalar(select(func.count()).where(MotionRow.owner == owner)) or 0
+    rows = session.execute(
+        select(*cols)
+        .where(MotionRow.owner == owner)
+        .order_by(MotionRow.id.desc())
+        .limit(limit)
+        .offset(offset)
+    ).all()
+    return MotionPage(items=[_out(r) for r in rows], total=total, limit=limit, offset=offset)
+
+
+@router.get("/{motion_id}", response_model=MotionDetail, responses={404: {}})
+def get_motion(
+    owner: CurrentOwner,
+    session: SessionDep,
+    motion_id: int,
+    damping: Annotated[float, Query(ge=0, lt=1, description="critical-damping ratio")] = 0.05,
+    periods: Annotated[int, Query(ge=2, le=500, description="number of periods")] = 100,
+    t_min: Annotated[float, Query(gt=0, le=100, description="shortest period, s")] = 0.05,
+    t_max: Annotated[float, Query(gt=0, le=100, description="longest period, s")] = 10.0,
+) -> MotionDetail:
+    """Metadata and the elastic response spectrum (geometric periods ``t_min``..``t_max``)."""
+    from solver import spectrum
+    from solver.units import GAL
+
+    row = session.get(MotionRow, motion_id)
+    if row is None or row.owner != owner:
+        raise not_found("motion", motion_id)
+    if not t_max > t_min:
+        raise _unprocessable("t_max", f"t_max ({t_max} s) must be > t_min ({t_min} s)")
+    acc = np.frombuffer(row.samples, dtype=np.dtype(row.dtype)).astype(np.float64)
+    if row.units != "m/s2":
+        from solver.units import acc_factor
+
+        acc = acc * acc_factor(row.units)
+    ps = np.geomspace(t_min, t_max, periods)
+    sp = spectrum.elastic(acc, row.dt, ps, damping)
+    base = _out(row).model_dump()
+    return MotionDetail(
+        **base,
+        meta=row.meta or {},
+        spectrum=MotionSpectrum(
+            damping=damping,
+            periods_s=ps.tolist(),
+            sd_mm=(sp.sd * 1e3).tolist(),
+            sv_cm_s=(sp.sv * 1e2).tolist(),
+            sa_gal=(sp.sa / GAL).tolist(),
+        ),
+    )
