@@ -7,6 +7,8 @@ from pathlib import Path
 
 import pytest
 
+pytest_plugins = ["services"]  # tests/services.py: PostgreSQL/Redis fixtures
+
 REPO = Path(__file__).resolve().parents[1]
 
 

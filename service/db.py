@@ -1,0 +1,152 @@
+"""Database engine, sessions and migrations (SQLite by default, PostgreSQL through the same URL).
+
+- :func:`get_engine` returns one engine per URL (the settings' URL by default). On first use in a
+  process it brings the schema up to date with Alembic when ``settings.auto_upgrade`` is true
+  (the default), so that a laptop needs no setup step; ``railquake db upgrade`` does it by hand.
+- :func:`session_scope` is a context manager: a Session committed on success, rolled back on error.
+- SQLite runs in WAL mode with a 30 s busy timeout and foreign keys on, so that the local
+  executor's worker processes can write to one file.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+from sqlalchemy import Engine, create_engine, event
+from sqlalchemy.engine import make_url
+from sqlalchemy.orm import Session, sessionmaker
+
+from service.settings import get_settings
+
+MIGRATIONS_DIR = Path(__file__).resolve().parents[1] / "migrations"
+
+_engines: dict[str, Engine] = {}
+_factories: dict[str, sessionmaker[Session]] = {}
+_lock = threading.Lock()
+
+
+def database_url(url: str | None = None) -> str:
+    """``url`` or the configured database URL (:attr:`Settings.resolved_database_url`)."""
+    return url or get_settings().resolved_database_url
+
+
+def _sqlite_pragmas(dbapi_conn, _record) -> None:  # type: ignore[no-untyped-def]
+    cur = dbapi_conn.cursor()
+    cur.execute("PRAGMA journal_mode=WAL")
+    cur.execute("PRAGMA synchronous=NORMAL")
+    cur.execute("PRAGMA busy_timeout=30000")
+    cur.execute("PRAGMA foreign_keys=ON")
+    cur.close()
+
+
+def _make_engine(url: str) -> Engine:
+    u = make_url(url)
+    if u.get_backend_name() == "sqlite":
+        if u.database and u.database != ":memory:":
+            Path(u.database).expanduser().parent.mkdir(parents=True, exist_ok=True)
+        engine = create_engine(url, connect_args={"timeout": 30})
+        event.listen(engine, "connect", _sqlite_pragmas)
+        return engine
+    return create_engine(url, pool_pre_ping=True)
+
+
+def get_engine(url: str | None = None, upgrade_schema: bool | None = None) -> Engine:
+    """The engine of ``url`` (default: the settings' URL), created once per process.
+
+    On creation the schema is upgraded to the newest migration if ``upgrade_schema`` (default:
+    ``settings.auto_upgrade``) is true.
+    """
+    url = database_url(url)
+    with _lock:
+        engine = _engines.get(url)
+        if engine is None:
+            engine = _make_engine(url)
+            _engines[url] = engine
+            _factories[url] = sessionmaker(engine, expire_on_commit=False)
+            do_upgrade = get_settings().auto_upgrade if upgrade_schema is None else upgrade_schema
+            if do_upgrade:
+                try:
+                    if current_revision(engine) != head_revision():
+                        upgrade(url, engine=engine)
+                except Exception:
+                    del _engines[url]
+                    del _factories[url]
+                    engine.dispose()
+                    raise
+    return engine
+
+
+def session_factory(url: str | None = None) -> sessionmaker[Session]:
+    """The sessionmaker bound to :func:`get_engine` of ``url``."""
+    get_engine(url)
+    return _factories[database_url(url)]
+
+
+@contextmanager
+def session_scope(url: str | None = None) -> Iterator[Session]:
+    """A Session on ``url``: committed when the block succeeds, rolled back when it raises."""
+    session = session_factory(url)()
+    try:
+        yield session
+        session.commit()
+    except BaseException:
+        session.rollback()
+        raise
+    finally:
+        session.close()
+
+
+def dispose_engines(close: bool = True) -> None:
+    """Forget every engine of this process (``close=False`` in a forked child: leave the parent's
+    connections alone)."""
+    with _lock:
+        for engine in _engines.values():
+            engine.dispose(close=close)
+        _engines.clear()
+        _factories.clear()
+
+
+def _alembic_config(url: str):  # type: ignore[no-untyped-def]
+    from alembic.config import Config
+
+    cfg = Config()
+    cfg.set_main_option("script_location", str(MIGRATIONS_DIR))
+    cfg.attributes["url"] = url
+    return cfg
+
+
+def head_revision() -> str | None:
+    """The newest migration's revision id."""
+    from alembic.script import ScriptDirectory
+
+    return ScriptDirectory.from_config(_alembic_config("")).get_current_head()
+
+
+def current_revision(engine: Engine) -> str | None:
+    """The revision the database of ``engine`` is at (None: no schema yet)."""
+    from alembic.runtime.migration import MigrationContext
+
+    with engine.connect() as conn:
+        return MigrationContext.configure(conn).get_current_revision()
+
+
+def upgrade(url: str | None = None, revision: str = "head", engine: Engine | None = None) -> str:
+    """Apply the migrations up to ``revision`` to the database at ``url``; return the revision."""
+    from alembic import command
+
+    url = database_url(url)
+    own = engine is None
+    if engine is None:
+        engine = _make_engine(url)
+    try:
+        cfg = _alembic_config(url)
+        with engine.begin() as conn:
+            cfg.attributes["connection"] = conn
+            command.upgrade(cfg, revision)
+        return current_revision(engine) or ""
+    finally:
+        if own:
+            engine.dispose()

@@ -1,0 +1,261 @@
+"""Submitting, running and cancelling studies (shared by the CLI and the API).
+
+- :func:`create_study` validates what the schema cannot (models and suites available in this
+  solver, records owned by the caller, the case bound), then stores the Study and its Case rows
+  with their batch numbers (service.expansion's cost model) and commits.
+- :func:`dispatch_celery` sends one Celery task per pending batch (broker: the argument or
+  ``RAILQUAKE_BROKER_URL``); :func:`run_local` runs the batches in a local process pool.
+  :func:`submit_study` is create + dispatch when a broker is configured.
+- :func:`cancel_study` marks the study cancelled: pending batches then do nothing when a worker
+  takes them, the local executor drops them, and the batches already running finish.
+- :func:`recompute_case` reruns one stored case (e.g. with ``record=True`` for time histories).
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable
+from typing import Any
+
+from sqlalchemy import delete, insert, select
+from sqlalchemy.orm import Session
+
+from service import expansion
+from service.models import Case, MotionRow, ResultRow, Study, utcnow
+from service.settings import get_settings, railquake_version
+from service.study_schema import StudyDefinition
+
+
+class NotFound(LookupError):
+    """No such study/case/motion for this owner (the API answers 404)."""
+
+
+class NotRunnable(ValueError):
+    """The study asks for something this installation cannot run (the API answers 422)."""
+
+
+def check_runnable(session: Session, owner: str, defn: StudyDefinition) -> None:
+    """Raise :class:`NotRunnable` when a model, suite or record of ``defn`` is unavailable."""
+    from worker import batch
+
+    if "detailed" in defn.models:
+        try:
+            batch.run_detailed_fn()
+            batch.vehicle_for(defn)
+        except (RuntimeError, ValueError, TypeError) as exc:
+            raise NotRunnable(f"models: detailed: {exc}") from None
+    if defn.suites.design is not None:
+        try:
+            from solver import design_motions
+
+            for name in defn.suites.design.names():
+                design_motions.target(name)
+        except ImportError:
+            raise NotRunnable(
+                "suites.design: the design-motion suite is not available in this version"
+            ) from None
+        except (ValueError, KeyError) as exc:
+            raise NotRunnable(f"suites.design: {exc}") from None
+    if defn.suites.records is not None:
+        ids = defn.suites.records.motion_ids
+        found = set(
+            session.scalars(
+                select(MotionRow.id).where(MotionRow.id.in_(ids), MotionRow.owner == owner)
+            )
+        )
+        missing = [i for i in ids if i not in found]
+        if missing:
+            raise NotRunnable(
+                "suites.records.motion_ids: no stored motion with id "
+                + ", ".join(str(i) for i in missing)
+            )
+
+
+def create_study(
+    session: Session,
+    owner: str,
+    defn: StudyDefinition,
+    workers_hint: int = 2,
+    executor: str | None = None,
+) -> Study:
+    """Store ``defn`` as a queued study with its cases and batches; commit; return the Study.
+
+    Raises :class:`service.expansion.StudyTooLarge` over the case bound and
+    :class:`NotRunnable` for an unavailable model, suite or record. ``workers_hint`` is the
+    parallelism the batch sizing aims at (see service.expansion).
+    """
+    coords = expansion.expand(defn)
+    check_runnable(session, owner, defn)
+    record_info: dict[int, tuple[float, float]] = {}
+    if defn.suites.records is not None:
+        for mid, n, dt in session.execute(
+            select(MotionRow.id, MotionRow.n, MotionRow.dt).where(
+                MotionRow.id.in_(defn.suites.records.motion_ids)
+            )
+        ):
+            record_info[mid] = ((n - 1) * dt, dt)
+    st = get_settings()
+    costs = [expansion.case_cost(defn, c, st, record_info) for c in coords]
+    batches = expansion.make_batches(costs, workers=workers_hint, settings=st)
+    study = Study(
+        owner=owner,
+        name=defn.name,
+        definition=defn.resolved(),
+        definition_hash=defn.hash(),
+        railquake_version=railquake_version(),
+        status="queued",
+        n_cases=len(coords),
+        n_batches=expansion.n_batches(batches),
+        est_compute_s=expansion.total_cost(costs),
+        executor=executor,
+    )
+    session.add(study)
+    session.flush()
+    rows = [
+        {
+            "study_id": study.id,
+            "idx": i,
+            "batch": b,
+            "model": c.model,
+            "T_eq": c.T_eq,
+            "w_s": c.w_s,
+            "wave": c.wave,
+            "amplitude_gal": c.amplitude_gal,
+            "period_s": c.period_s,
+            "status": "pending",
+        }
+        for i, (c, b) in enumerate(zip(coords, batches, strict=True))
+    ]
+    chunk = 5000
+    for k in range(0, len(rows), chunk):
+        session.execute(insert(Case), rows[k : k + chunk])
+    session.commit()
+    return study
+
+
+def pending_batches(session: Session, study_id: int) -> list[int]:
+    """Batch numbers of the study that still have cases without a result, ascending."""
+    has_result = select(ResultRow.case_id).where(ResultRow.case_id == Case.id).exists()
+    return list(
+        session.scalars(
+            select(Case.batch)
+            .where(Case.study_id == study_id, ~has_result)
+            .distinct()
+            .order_by(Case.batch)
+        )
+    )
+
+
+def dispatch_celery(session: Session, study: Study, broker_url: str | None = None) -> int:
+    """Send one Celery task per pending batch of ``study``; return the number sent."""
+    from worker.celery_app import get_app
+
+    app = get_app(broker_url)
+    batches = pending_batches(session, study.id)
+    study.executor = "celery"
+    if study.status in ("cancelled", "failed"):
+        study.status = "queued"
+        study.error = None
+        study.finished_at = None
+    session.commit()
+    queue = get_settings().celery_queue
+    for b in batches:
+        app.send_task("railquake.run_batch", args=[study.id, b, study.definition_hash], queue=queue)
+    return len(batches)
+
+
+def submit_study(
+    session: Session,
+    owner: str,
+    defn: StudyDefinition,
+    broker_url: str | None = None,
+) -> Study:
+    """Create the study and, when a broker is configured (argument or settings), dispatch it.
+
+    Without a broker the study stays queued: run it with :func:`run_local` (the CLI) or
+    :func:`start_local_background`.
+    """
+    url = broker_url or get_settings().broker_url
+    study = create_study(session, owner, defn, executor="celery" if url else "local")
+    if url:
+        dispatch_celery(session, study, url)
+    return study
+
+
+def run_local(
+    study_id: int,
+    workers: int | None = None,
+    db_url: str | None = None,
+    on_progress: Callable[[int, int], None] | None = None,
+    inline: bool = False,
+) -> Any:
+    """Run the pending batches of a study in a local process pool (worker.local.run_local)."""
+    from worker.local import run_local as _run
+
+    return _run(study_id, workers=workers, db_url=db_url, on_progress=on_progress, inline=inline)
+
+
+def start_local_background(
+    study_id: int, workers: int | None = None, db_url: str | None = None
+) -> threading.Thread:
+    """Run :func:`run_local` in a daemon thread (a server without a broker); return the thread."""
+    t = threading.Thread(
+        target=run_local,
+        args=(study_id,),
+        kwargs={"workers": workers, "db_url": db_url},
+        name=f"railquake-study-{study_id}",
+        daemon=True,
+    )
+    t.start()
+    return t
+
+
+def get_owned_study(session: Session, owner: str, study_id: int) -> Study:
+    """The study ``study_id`` of ``owner``, or :class:`NotFound`."""
+    study = session.get(Study, study_id)
+    if study is None or study.owner != owner:
+        raise NotFound(f"study {study_id}: not found")
+    return study
+
+
+def cancel_study(session: Session, owner: str, study_id: int) -> Study:
+    """Cancel a queued or running study (pending batches will not run); commit; return it."""
+    study = get_owned_study(session, owner, study_id)
+    if study.status in ("queued", "running"):
+        study.status = "cancelled"
+        study.finished_at = utcnow()
+        session.commit()
+    return study
+
+
+def delete_study(session: Session, owner: str, study_id: int) -> None:
+    """Delete a study with its cases and results; commit."""
+    get_owned_study(session, owner, study_id)
+    session.execute(delete(ResultRow).where(ResultRow.study_id == study_id))
+    session.execute(delete(Case).where(Case.study_id == study_id))
+    session.execute(delete(Study).where(Study.id == study_id))
+    session.commit()
+
+
+def recompute_case(
+    session: Session, owner: str, study_id: int, case_id: int, record: bool = True
+) -> Any:
+    """Rerun one case of a study from its stored definition (deterministic); return the Result."""
+    from worker.batch import compute_case, motion_from_row
+
+    study = get_owned_study(session, owner, study_id)
+    case = session.get(Case, case_id)
+    if case is None or case.study_id != study_id:
+        raise NotFound(f"case {case_id}: not found in study {study_id}")
+    defn = StudyDefinition.model_validate(study.definition)
+    coords = expansion.CaseCoords(
+        case.model, case.T_eq, case.w_s, case.wave, case.amplitude_gal, case.period_s
+    )
+
+    def records(mid: int) -> Any:
+        row = session.get(MotionRow, mid)
+        if row is None:
+            raise NotFound(f"motion {mid}: not found")
+        return motion_from_row(row)
+
+    return compute_case(defn, coords, records, record=record)

@@ -1,0 +1,84 @@
+"""Service settings: the ONE place for configuration (pydantic-settings, env prefix ``RAILQUAKE_``).
+
+Every field can be set from the environment, e.g. ``RAILQUAKE_DATABASE_URL``,
+``RAILQUAKE_BROKER_URL``, ``RAILQUAKE_MAX_CASES_PER_STUDY``. :func:`get_settings` returns a cached
+instance; :func:`reset_settings` drops the cache (tests that change the environment call it).
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from pathlib import Path
+
+import platformdirs
+from pydantic import Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+
+def _default_data_dir() -> Path:
+    return Path(platformdirs.user_data_dir("railquake"))
+
+
+class Settings(BaseSettings):
+    """railquake service settings (read from ``RAILQUAKE_*`` environment variables)."""
+
+    model_config = SettingsConfigDict(env_prefix="RAILQUAKE_", extra="ignore")
+
+    #: directory for the default SQLite database and local files
+    data_dir: Path = Field(default_factory=_default_data_dir)
+    #: SQLAlchemy URL; default: a SQLite file ``railquake.db`` in ``data_dir``
+    database_url: str | None = None
+    #: Celery broker (Redis) URL; None: studies run in the local process pool
+    broker_url: str | None = None
+    #: Celery queue the batch tasks go to (and the workers consume)
+    celery_queue: str = "railquake"
+    #: Redis visibility timeout, s: an unacknowledged batch (worker killed) is redelivered after it
+    broker_visibility_timeout: float = Field(default=600.0, gt=0)
+    #: owner of studies and motions created from the command line
+    local_owner: str = "local"
+    #: bound on the number of cases of one study
+    max_cases_per_study: int = Field(default=200_000, ge=1)
+    #: estimated compute per batch, s (a batch is at least ``batch_min_seconds``)
+    batch_target_seconds: float = Field(default=1.0, gt=0)
+    #: lower bound on a batch's estimated compute, s, when batches are split for parallelism
+    batch_min_seconds: float = Field(default=0.5, gt=0)
+    #: upper bound on cases in one batch
+    batch_max_cases: int = Field(default=5000, ge=1)
+    #: cost model: seconds per solver step, simplified model (measured ~0.21 us on this machine)
+    cost_per_step_simplified: float = Field(default=2.5e-7, gt=0)
+    #: cost model: seconds per solver step, detailed model (measured ~7.3 us on this machine)
+    cost_per_step_detailed: float = Field(default=7.5e-6, gt=0)
+    #: cost model: fixed seconds per case (motion construction, bookkeeping)
+    cost_per_case: float = Field(default=2e-4, ge=0)
+    #: apply pending migrations automatically when a database is first used
+    auto_upgrade: bool = True
+    #: local executor processes; None: os.cpu_count()
+    local_workers: int | None = Field(default=None, ge=1)
+
+    @property
+    def resolved_database_url(self) -> str:
+        """The database URL in use (the SQLite default when ``database_url`` is unset)."""
+        if self.database_url:
+            return self.database_url
+        return f"sqlite:///{Path(self.data_dir) / 'railquake.db'}"
+
+
+@lru_cache(maxsize=1)
+def get_settings() -> Settings:
+    """The process-wide settings (cached; see :func:`reset_settings`)."""
+    return Settings()
+
+
+def reset_settings() -> None:
+    """Forget the cached settings so that the next :func:`get_settings` rereads the environment."""
+    get_settings.cache_clear()
+
+
+def railquake_version() -> str:
+    """The installed railquake version (recorded with every study and result)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("railquake")
+    except PackageNotFoundError:  # a source tree that was never installed
+        return "0+unknown"

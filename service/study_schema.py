@@ -1,0 +1,315 @@
+"""The study definition (pydantic): the schema of a study file (TOML/JSON) and of the API body.
+
+A study is: models × structure grid (T_eq × w_s, one skeleton and hysteresis) × the input motions
+of its suites (sine periods × amplitudes, design levels × grounds, stored records), with one
+vehicle and one set of solver options. Units are in the field names or docstrings: s, kN/m, gal.
+Every list has a size bound; duplicates are refused (the cases of a study are unique).
+Validation errors name the field (``structure.T_eq[2]: ...``): see :func:`format_errors`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import tomllib
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Discriminator,
+    Field,
+    Tag,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
+
+Model = Literal["simplified", "detailed"]
+Level = Literal["L1", "L2-I", "L2-II"]
+Ground = Literal["G0", "G1", "G2", "G3", "G4", "G5", "G6", "G7"]
+Hysteresis = Literal["standard", "bilinear", "linear"]
+
+PeriodS = Annotated[float, Field(gt=0.0, le=100.0, description="s")]
+TeqS = Annotated[float, Field(gt=0.0, le=20.0, description="s")]
+WsKNm = Annotated[float, Field(gt=0.0, le=10_000.0, description="kN/m")]
+AmplitudeGal = Annotated[float, Field(gt=0.0, le=10_000.0, description="gal")]
+
+MAX_GRID = 100  # T_eq and w_s values
+MAX_PERIODS = 1000
+MAX_AMPLITUDES = 50
+MAX_RECORDS = 1000
+MAX_OVERRIDES = 100
+
+
+class DefinitionError(ValueError):
+    """A study definition that does not validate; the message names the field(s)."""
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+def _no_duplicates(name: str, values: list[Any]) -> list[Any]:
+    seen: set[Any] = set()
+    for v in values:
+        if v in seen:
+            raise ValueError(f"duplicate value {v!r} in {name}; each value may appear once")
+        seen.add(v)
+    return values
+
+
+class PeriodRange(_Strict):
+    """``count`` periods from ``start`` to ``stop`` (s), both included, geometric by default."""
+
+    start: PeriodS = 0.2
+    stop: PeriodS = 8.0
+    count: int = Field(default=80, ge=1, le=MAX_PERIODS)
+    spacing: Literal["geometric", "linear"] = "geometric"
+
+    @model_validator(mode="after")
+    def _order(self) -> PeriodRange:
+        if self.count > 1 and not self.stop > self.start:
+            raise ValueError(f"stop ({self.stop} s) must be > start ({self.start} s)")
+        return self
+
+    def values(self) -> list[float]:
+        """The periods, s."""
+        import numpy as np
+
+        if self.count == 1:
+            return [float(self.start)]
+        f = np.geomspace if self.spacing == "geometric" else np.linspace
+        return [float(p) for p in f(self.start, self.stop, self.count)]
+
+
+def _periods_kind(v: Any) -> str:
+    return "range" if isinstance(v, (dict, PeriodRange)) else "list"
+
+
+class SineSuite(_Strict):
+    """The paper's sine suite: every (amplitude, period) pair (Motion.sine)."""
+
+    #: input periods T_in, s: a list, or a range (default: 80 geometric values over 0.2-8.0 s)
+    periods: Annotated[
+        Annotated[
+            Annotated[list[PeriodS], Field(min_length=1, max_length=MAX_PERIODS)], Tag("list")
+        ]
+        | Annotated[PeriodRange, Tag("range")],
+        Discriminator(_periods_kind),
+    ] = Field(default_factory=PeriodRange)
+    amplitudes_gal: Annotated[
+        list[AmplitudeGal], Field(min_length=1, max_length=MAX_AMPLITUDES)
+    ] = [50.0, 200.0, 1000.0]
+    cycles: int = Field(default=10, ge=1, le=200)
+    #: cycles tapered by a cosine ramp at each end
+    ramp_cycles: float = Field(default=1.0, ge=0.0)
+    #: seconds of zero acceleration after the wave, s
+    free_vibration_s: float = Field(default=5.0, ge=0.0, le=600.0)
+
+    @field_validator("periods")
+    @classmethod
+    def _periods_unique(cls, v: Any) -> Any:
+        return _no_duplicates("periods", v) if isinstance(v, list) else v
+
+    @field_validator("amplitudes_gal")
+    @classmethod
+    def _amps_unique(cls, v: list[float]) -> list[float]:
+        return _no_duplicates("amplitudes_gal", v)
+
+    @model_validator(mode="after")
+    def _ramp(self) -> SineSuite:
+        if self.ramp_cycles > self.cycles / 2:
+            raise ValueError(
+                f"ramp_cycles ({self.ramp_cycles}) must be <= cycles / 2 ({self.cycles / 2})"
+            )
+        return self
+
+    def period_values(self) -> list[float]:
+        """The input periods, s."""
+        if isinstance(self.periods, PeriodRange):
+            return self.periods.values()
+        return [float(p) for p in self.periods]
+
+
+class DesignSuite(_Strict):
+    """Design earthquakes (solver.design_motions): every level × ground pair."""
+
+    levels: Annotated[list[Level], Field(min_length=1, max_length=3)] = ["L1", "L2-I", "L2-II"]
+    grounds: Annotated[list[Ground], Field(min_length=1, max_length=8)] = [
+        "G0",
+        "G1",
+        "G2",
+        "G3",
+        "G4",
+        "G5",
+        "G6",
+        "G7",
+    ]
+
+    @field_validator("levels", "grounds")
+    @classmethod
+    def _unique(cls, v: list[str]) -> list[str]:
+        return _no_duplicates("the list", v)
+
+    def names(self) -> list[str]:
+        """Motion names ``"L2-I/G3"``, level-major."""
+        return [f"{lv}/{g}" for lv in self.levels for g in self.grounds]
+
+
+class RecordSuite(_Strict):
+    """Stored motions (imported records) by id, run as recorded."""
+
+    motion_ids: Annotated[
+        list[Annotated[int, Field(ge=1)]], Field(min_length=1, max_length=MAX_RECORDS)
+    ]
+
+    @field_validator("motion_ids")
+    @classmethod
+    def _unique(cls, v: list[int]) -> list[int]:
+        return _no_duplicates("motion_ids", v)
+
+
+class Suites(_Strict):
+    """The input motions of a study; at least one suite."""
+
+    sine: SineSuite | None = None
+    design: DesignSuite | None = None
+    records: RecordSuite | None = None
+
+    @model_validator(mode="after")
+    def _one(self) -> Suites:
+        if self.sine is None and self.design is None and self.records is None:
+            raise ValueError("give at least one suite: sine, design or records")
+        return self
+
+
+class StructureGrid(_Strict):
+    """The structure grid T_eq × w_s with one skeleton (solver.Structure)."""
+
+    T_eq: Annotated[list[TeqS], Field(min_length=1, max_length=MAX_GRID)]
+    w_s: Annotated[list[WsKNm], Field(min_length=1, max_length=MAX_GRID)]
+    #: yield seismic coefficient (dimensionless)
+    k_hy: float = Field(default=0.5, gt=0.0, le=20.0)
+    #: maximum seismic coefficient (dimensionless), >= k_hy
+    k_hmax: float = Field(default=0.6, gt=0.0, le=20.0)
+    hysteresis: Hysteresis = "standard"
+    #: critical-damping ratio of the first mode
+    damping: float = Field(default=0.05, ge=0.0, lt=1.0)
+
+    @field_validator("T_eq", "w_s")
+    @classmethod
+    def _unique(cls, v: list[float]) -> list[float]:
+        return _no_duplicates("the list", v)
+
+    @model_validator(mode="after")
+    def _skeleton(self) -> StructureGrid:
+        if self.k_hmax < self.k_hy:
+            raise ValueError(f"k_hmax ({self.k_hmax}) must be >= k_hy ({self.k_hy})")
+        return self
+
+
+class VehicleSpec(_Strict):
+    """The car of the detailed model: a preset and field overrides (solver.Vehicle)."""
+
+    preset: Literal["shinkansen"] = "shinkansen"
+    #: Vehicle field name -> value (SI units, as the Vehicle dataclass's fields)
+    overrides: dict[str, float] = Field(default_factory=dict, max_length=MAX_OVERRIDES)
+    #: hold the wheels on the rails (the paper's assumption) instead of allowing lift-off
+    keep_on_track: bool = False
+
+    @field_validator("overrides")
+    @classmethod
+    def _finite(cls, v: dict[str, float]) -> dict[str, float]:
+        for k, x in v.items():
+            if not math.isfinite(x):
+                raise ValueError(f"overrides.{k}: {x!r} is not a finite number")
+        return v
+
+
+class SolverOptions(_Strict):
+    """Solver options; None means each model's default step."""
+
+    #: time step, s (None: the model's default, chosen by its dt-convergence test)
+    dt: float | None = Field(default=None, gt=0.0, le=0.05)
+
+
+class StudyDefinition(_Strict):
+    """A parametric study: the body of ``POST /studies`` and the content of a study file."""
+
+    name: str = Field(min_length=1, max_length=200)
+    description: str = Field(default="", max_length=2000)
+    models: Annotated[list[Model], Field(min_length=1, max_length=2)] = ["simplified"]
+    structure: StructureGrid
+    vehicle: VehicleSpec = Field(default_factory=VehicleSpec)
+    suites: Suites
+    solver: SolverOptions = Field(default_factory=SolverOptions)
+
+    @field_validator("models")
+    @classmethod
+    def _unique(cls, v: list[str]) -> list[str]:
+        return _no_duplicates("models", v)
+
+    def resolved(self) -> dict[str, Any]:
+        """The definition with every default filled in (JSON-compatible), as stored."""
+        return self.model_dump(mode="json")
+
+    def hash(self) -> str:
+        """sha256 hex of the canonical JSON of what determines the results (name, description
+        excluded)."""
+        data = self.model_dump(mode="json", exclude={"name", "description"})
+        if data["suites"].get("sine"):
+            data["suites"]["sine"]["periods"] = self.suites.sine.period_values()  # type: ignore[union-attr]
+        text = json.dumps(data, sort_keys=True, separators=(",", ":"), allow_nan=False)
+        return hashlib.sha256(text.encode()).hexdigest()
+
+
+def format_errors(exc: ValidationError) -> str:
+    """One line per error, ``field.path[i]: message``."""
+    lines = []
+    for err in exc.errors(include_url=False):
+        loc = ""
+        for part in err["loc"]:
+            if isinstance(part, int):
+                loc += f"[{part}]"
+            elif part in ("list", "range") or "[" in str(part):
+                continue  # union tags and validator names, not fields
+            else:
+                loc += ("." if loc else "") + str(part)
+        msg = err["msg"].removeprefix("Value error, ")
+        lines.append(f"{loc or '(definition)'}: {msg}")
+    return "; ".join(dict.fromkeys(lines))
+
+
+def parse_definition(data: Any) -> StudyDefinition:
+    """Validate a mapping (parsed TOML/JSON); raise :class:`DefinitionError` naming the fields."""
+    if not isinstance(data, dict):
+        raise DefinitionError(f"definition: expected a table/object, got {type(data).__name__}")
+    try:
+        return StudyDefinition.model_validate(data)
+    except ValidationError as exc:
+        raise DefinitionError(format_errors(exc)) from None
+
+
+def load_definition(path: str | Path) -> StudyDefinition:
+    """Read a study file (``.toml`` or ``.json``) and validate it."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise DefinitionError(f"{p}: cannot read the study file ({exc.strerror})") from None
+    try:
+        if p.suffix.lower() == ".json":
+            data = json.loads(text)
+        else:
+            data = tomllib.loads(text)
+    except (tomllib.TOMLDecodeError, json.JSONDecodeError) as exc:
+        raise DefinitionError(
+            f"{p}: not valid {p.suffix.lstrip('.').upper() or 'TOML'}: {exc}"
+        ) from None
+    try:
+        return parse_definition(data)
+    except DefinitionError as exc:
+        raise DefinitionError(f"{p}: {exc}") from None

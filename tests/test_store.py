@@ -1,0 +1,176 @@
+"""The SQL store on SQLite and PostgreSQL: migrations, constraints, idempotent upserts, motions,
+provenance checks (version, definition hash) and the batch function writing to it."""
+
+from __future__ import annotations
+
+import hashlib
+
+import numpy as np
+import pytest
+from sqlalchemy import func, inspect, select, update
+from sqlalchemy.exc import IntegrityError
+
+from service import db, execution, queries
+from service.models import ApiToken, Case, ResultRow, Study
+from service.study_schema import parse_definition
+from worker import batch as wb
+
+TABLES = {"studies", "cases", "results", "motions", "api_tokens", "alembic_version"}
+
+
+def small(**over):  # type: ignore[no-untyped-def]
+    d = {
+        "name": "store",
+        "structure": {"T_eq": [0.5, 1.0], "w_s": [18, 350]},
+        "suites": {"sine": {"periods": [0.4, 1.0, 2.0], "amplitudes_gal": [200]}},
+    }
+    d.update(over)
+    return parse_definition(d)
+
+
+def test_migration_creates_schema_and_is_idempotent(db_url):
+    engine = db.get_engine(db_url)
+    assert TABLES <= set(inspect(engine).get_table_names())
+    assert db.current_revision(engine) == db.head_revision()
+    assert db.upgrade(db_url) == db.head_revision()  # a second upgrade is a no-op
+
+
+def test_auto_upgrade_on_first_use(rq_env, tmp_path):
+    url = f"sqlite:///{tmp_path / 'fresh' / 'x.db'}"
+    engine = db.get_engine(url)
+    assert db.current_revision(engine) == db.head_revision()
+    db.dispose_engines()
+
+
+def test_case_coordinates_unique(db_url):
+    with db.session_factory(db_url)() as s:
+        study = execution.create_study(s, "u1", small())
+        c = s.scalars(select(Case).where(Case.study_id == study.id)).first()
+        dup = Case(
+            study_id=study.id, idx=10_000, batch=0, model=c.model, T_eq=c.T_eq, w_s=c.w_s,
+            wave=c.wave, amplitude_gal=c.amplitude_gal, period_s=c.period_s,
+        )  # fmt: skip
+        s.add(dup)
+        with pytest.raises(IntegrityError):
+            s.commit()
+
+
+def test_batch_upsert_is_idempotent(db_url):
+    with db.session_factory(db_url)() as s:
+        study = execution.create_study(s, "u2", small())
+        sid, n = study.id, study.n_cases
+    reports = [wb.run_batch(sid, b, db_url) for b in range(study.n_batches)]
+    assert sum(r.n_computed for r in reports) == n
+    assert reports[-1].study_done
+    with db.session_factory(db_url)() as s:
+        first = {r.case_id: r.max_disp_m for r in s.scalars(select(ResultRow))}
+        assert s.get(Study, sid).status == "done"
+        assert (
+            s.scalar(select(func.count()).where(Case.study_id == sid, Case.status == "done")) == n
+        )
+        # a redelivered batch computes nothing, and a forced rewrite changes nothing
+        again = wb.run_batch(sid, 0, db_url)
+        assert again.skipped == "done" and again.n_computed == 0
+        case_id = next(iter(first))
+        fake = wb.result_row(case_id, sid, _FakeResult(123.0), 0.0)
+        assert wb.upsert_results(s, [fake]) == 0
+        s.commit()
+        assert s.get(ResultRow, case_id).max_disp_m == first[case_id]
+        assert s.scalar(select(func.count()).where(ResultRow.study_id == sid)) == n
+
+
+class _FakeResult:
+    def __init__(self, d: float) -> None:
+        self.d = d
+
+    def summary(self) -> dict[str, object]:
+        return {"max_disp_m": self.d, "status": "ok", "unloaded_time_s": float("nan")}
+
+
+def test_rerun_of_partial_batch_fills_only_missing(db_url):
+    with db.session_factory(db_url)() as s:
+        study = execution.create_study(s, "u3", small())
+        sid = study.id
+        ids = list(s.scalars(select(Case.id).where(Case.study_id == sid).order_by(Case.idx)))
+        s.execute(select(Case))
+        # pretend a worker stored two results, then died
+        wb.upsert_results(s, [wb.result_row(i, sid, _FakeResult(1.0), 0.0) for i in ids[:2]])
+        s.commit()
+    rep = wb.run_batch(sid, 0, db_url)
+    assert rep.n_computed == len(ids) - 2
+    with db.session_factory(db_url)() as s:
+        assert s.get(ResultRow, ids[0]).max_disp_m == 1.0  # untouched
+        assert s.scalar(select(func.count()).where(ResultRow.study_id == sid)) == len(ids)
+
+
+def test_versions_and_definitions_are_never_mixed(db_url):
+    with db.session_factory(db_url)() as s:
+        study = execution.create_study(s, "u4", small())
+        sid, h = study.id, study.definition_hash
+        with pytest.raises(wb.VersionMismatch, match="definition hash"):
+            wb.run_batch(sid, 0, db_url, expected_hash="0" * 64)
+        s.execute(update(Study).where(Study.id == sid).values(railquake_version="0.0.1"))
+        s.commit()
+    with pytest.raises(wb.VersionMismatch, match="created by railquake 0.0.1"):
+        wb.run_batch(sid, 0, db_url, expected_hash=h)
+    with db.session_factory(db_url)() as s:
+        st = s.get(Study, sid)
+        assert st.status == "failed" and "0.0.1" in st.error
+        assert s.scalar(select(func.count()).where(ResultRow.study_id == sid)) == 0
+    with pytest.raises(wb.StudyNotFound):
+        wb.run_batch(10**9, 0, db_url)
+
+
+def test_cancel_skips_pending_batches_and_delete_removes_all(db_url):
+    with db.session_factory(db_url)() as s:
+        study = execution.create_study(s, "u5", small())
+        sid = study.id
+        with pytest.raises(execution.NotFound):
+            execution.cancel_study(s, "someone-else", sid)
+        assert execution.cancel_study(s, "u5", sid).status == "cancelled"
+    rep = wb.run_batch(sid, 0, db_url)
+    assert rep.skipped == "cancelled" and rep.n_computed == 0
+    with db.session_factory(db_url)() as s:
+        execution.delete_study(s, "u5", sid)
+        assert s.get(Study, sid) is None
+        assert s.scalar(select(func.count()).where(Case.study_id == sid)) == 0
+
+
+def test_motion_blob_round_trip_and_tokens(db_url):
+    rng = np.random.default_rng(1)
+    acc = rng.normal(0, 100, 500)  # gal
+    with db.session_factory(db_url)() as s:
+        row = queries.store_motion(s, "u6", "noise", acc, 0.01, units="gal", source_format="csv")
+        s.commit()
+        mid = row.id
+        assert row.sha256 == hashlib.sha256(acc.astype("<f8").tobytes()).hexdigest()
+        m = queries.load_motion(s, "u6", mid)
+        np.testing.assert_array_equal(m.acc, acc * 0.01)  # gal -> m/s^2
+        assert m.dt == 0.01
+        with pytest.raises(queries.NotFound):
+            queries.get_motion(s, "u7", mid)
+        f4 = queries.store_motion(s, "u6", "f4", acc, 0.01, dtype="<f4")
+        assert len(f4.samples) == 4 * acc.size
+        with pytest.raises(ValueError, match="unit"):
+            queries.store_motion(s, "u6", "bad", acc, 0.01, units="furlong")
+        s.add(ApiToken(name="a", owner="u6", token_hash="f" * 64))
+        s.commit()
+        s.add(ApiToken(name="b", owner="u6", token_hash="f" * 64))
+        with pytest.raises(IntegrityError):
+            s.commit()
+
+
+def test_records_must_exist_and_belong_to_the_owner(db_url):
+    with db.session_factory(db_url)() as s:
+        row = queries.store_motion(s, "u8", "rec", np.sin(np.arange(300) * 0.1) * 50, 0.02)
+        s.commit()
+        defn = small(suites={"records": {"motion_ids": [row.id]}})
+        with pytest.raises(execution.NotRunnable, match=f"no stored motion with id {row.id}"):
+            execution.create_study(s, "u9", defn)
+        study = execution.create_study(s, "u8", defn)
+        sid = study.id
+    wb.run_batch(sid, 0, db_url)
+    with db.session_factory(db_url)() as s:
+        cases, total = queries.list_cases(s, "u8", sid)
+        assert total == 4 and all(c.result and c.result["status"] == "ok" for c in cases)
+        assert {c.wave for c in cases} == {f"record:{row.id}"}

@@ -1,0 +1,138 @@
+"""Study definition schema, expansion into cases, the case bound and the batch sizing."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from service import expansion
+from service.settings import Settings
+from service.study_schema import DefinitionError, load_definition, parse_definition
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+
+
+def base(**over):  # type: ignore[no-untyped-def]
+    d = {
+        "name": "t",
+        "structure": {"T_eq": [0.5, 1.0], "w_s": [18, 350]},
+        "suites": {"sine": {"periods": [0.5, 1.0, 2.0], "amplitudes_gal": [200]}},
+    }
+    d.update(over)
+    return d
+
+
+def test_paper_table1_is_the_papers_grid():
+    d = load_definition(EXAMPLES / "paper-table1.toml")
+    assert d.structure.T_eq == [0.5, 1.0, 1.5, 2.0, 2.5, 3.0]
+    assert d.structure.w_s == [18, 35, 50, 100, 150, 200, 250, 300, 350]
+    assert len(d.suites.sine.period_values()) == 80
+    assert d.suites.sine.period_values()[0] == pytest.approx(0.2)
+    assert d.suites.sine.period_values()[-1] == pytest.approx(8.0)
+    assert len(d.suites.design.names()) == 24
+    # 6 T_eq x 9 w_s x (240 sine + 24 design) x 2 models (DESIGN.md section 7)
+    assert expansion.count_cases(d) == 28_512
+
+
+def test_quick_example_is_small():
+    d = load_definition(EXAMPLES / "quick.toml")
+    assert 0 < expansion.count_cases(d) <= 500
+
+
+@pytest.mark.parametrize(
+    "patch, field",
+    [
+        ({"structure": {"T_eq": [0.5, -1.0], "w_s": [18]}}, "structure.T_eq[1]"),
+        ({"structure": {"T_eq": [0.5], "w_s": [18, 18]}}, "structure.w_s"),
+        ({"structure": {"T_eq": [0.5], "w_s": [18], "k_hy": 0.7}}, "structure"),
+        ({"structure": {"T_eq": [0.5] * 0 + [0.1 * i for i in range(1, 102)], "w_s": [1]}}, "T_eq"),
+        ({"models": ["simplified", "rigid"]}, "models[1]"),
+        ({"suites": {}}, "suites"),
+        ({"suites": {"sine": {"amplitudes_gal": [0]}}}, "suites.sine.amplitudes_gal[0]"),
+        ({"suites": {"sine": {"periods": {"start": 2, "stop": 1, "count": 3}}}}, "periods"),
+        ({"suites": {"design": {"levels": ["L3"]}}}, "suites.design.levels[0]"),
+        ({"suites": {"records": {"motion_ids": []}}}, "suites.records.motion_ids"),
+        ({"solver": {"dt": 0}}, "solver.dt"),
+        ({"surprise": 1}, "surprise"),
+    ],
+)
+def test_errors_name_the_field(patch, field):
+    with pytest.raises(DefinitionError) as e:
+        parse_definition(base(**patch))
+    assert field in str(e.value), str(e.value)
+
+
+def test_file_errors_are_one_line(tmp_path):
+    p = tmp_path / "bad.toml"
+    p.write_text("name = [\n")
+    with pytest.raises(DefinitionError, match="bad.toml: not valid TOML"):
+        load_definition(p)
+    with pytest.raises(DefinitionError, match="cannot read"):
+        load_definition(tmp_path / "missing.toml")
+    p.write_text('name = "x"\n[structure]\nT_eq = [0.5]\nw_s = ["heavy"]\n[suites.sine]\n')
+    with pytest.raises(DefinitionError, match=r"structure\.w_s\[0\]"):
+        load_definition(p)
+
+
+def test_hash_depends_on_what_determines_results_only():
+    a = parse_definition(base())
+    assert parse_definition(base(name="other", description="x")).hash() == a.hash()
+    assert parse_definition(base(solver={"dt": 0.002})).hash() != a.hash()
+    assert parse_definition(base(vehicle={"overrides": {"h_cg": 1.3}})).hash() != a.hash()
+    # a period range and the equal explicit list resolve to the same definition
+    r = parse_definition(base(suites={"sine": {"periods": {"start": 0.5, "stop": 2, "count": 3}}}))
+    lst = parse_definition(base(suites={"sine": {"periods": r.suites.sine.period_values()}}))
+    assert r.hash() == lst.hash()
+
+
+def test_expansion_unique_and_counted():
+    d = parse_definition(
+        base(
+            models=["simplified", "detailed"],
+            suites={
+                "sine": {"periods": {"count": 5}, "amplitudes_gal": [50, 200]},
+                "design": {"levels": ["L1"], "grounds": ["G1", "G3"]},
+                "records": {"motion_ids": [7]},
+            },
+        )
+    )
+    cases = expansion.expand(d)
+    assert len(cases) == expansion.count_cases(d) == 2 * 2 * 2 * (10 + 2 + 1)
+    assert len(set(cases)) == len(cases)
+    assert {c.wave for c in cases} == {"sine", "design:L1/G1", "design:L1/G3", "record:7"}
+    assert all(c.period_s == 0 and c.amplitude_gal == 0 for c in cases if c.wave != "sine")
+
+
+def test_case_bound():
+    d = parse_definition(base())
+    assert expansion.check_size(d, max_cases=12) == 12
+    with pytest.raises(expansion.StudyTooLarge, match="12 cases; at most 11"):
+        expansion.expand(d, max_cases=11)
+
+
+def test_batches_reach_the_target():
+    d = load_definition(EXAMPLES / "paper-table1.toml")
+    st = Settings(batch_target_seconds=1.0, batch_min_seconds=0.5)
+    cases = expansion.expand(d)
+    costs = [expansion.case_cost(d, c, st) for c in cases]
+    batches = expansion.make_batches(costs, workers=2, settings=st)
+    assert batches == sorted(batches)
+    sums: dict[int, float] = {}
+    for b, c in zip(batches, costs, strict=True):
+        sums[b] = sums.get(b, 0.0) + c
+    full = [v for b, v in sums.items() if b != max(sums)]
+    assert min(full) >= 1.0
+    # a batch overshoots the target by at most one case
+    assert max(full) <= 1.0 + max(costs)
+    # a detailed case costs more than the same simplified one
+    c = cases[0]
+    assert expansion.case_cost(d, c._replace(model="detailed"), st) > expansion.case_cost(d, c, st)
+
+
+def test_small_study_split_for_parallelism_but_not_below_minimum():
+    st = Settings(batch_target_seconds=1.0, batch_min_seconds=0.5)
+    costs = [0.01] * 400  # 4 s in total
+    batches = expansion.make_batches(costs, workers=2, settings=st)
+    assert expansion.n_batches(batches) == 8  # 0.5 s each: >= 4 per worker would be 0.5 s
+    assert expansion.n_batches(expansion.make_batches([0.01] * 20, 2, st)) == 1

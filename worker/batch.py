@@ -1,0 +1,395 @@
+"""The batch function: load a batch of cases, run the solver, upsert the results (idempotent).
+
+:func:`run_batch` is a plain function (no broker): the Celery task and the local process pool
+both call it. It is safe to run twice: cases that already have a result are skipped, and results
+are written with an insert that does nothing on an existing case key, so a redelivered batch
+changes nothing. A batch refuses to run when the study was created by another railquake version
+or when its stored definition hash differs from the one it was dispatched with (results are
+never mixed across versions or definitions). :func:`compute_case` reruns one case
+deterministically from the study definition (the API uses it for time histories).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import Any
+
+from sqlalchemy import func, select, update
+from sqlalchemy.orm import Session
+
+from service.expansion import CaseCoords
+from service.models import Case, MotionRow, ResultRow, Study, utcnow
+from service.settings import railquake_version
+from service.study_schema import StudyDefinition
+
+
+class BatchError(RuntimeError):
+    """A batch that cannot run (permanent: retrying will not help)."""
+
+
+class StudyNotFound(BatchError):
+    """The study of a batch is not in this worker's database."""
+
+
+class VersionMismatch(BatchError):
+    """The study was created by another railquake version or with another definition."""
+
+
+@dataclass
+class BatchReport:
+    """What one :func:`run_batch` call did. Times in s."""
+
+    study_id: int
+    batch: int
+    n_cases: int = 0
+    n_computed: int = 0
+    n_written: int = 0
+    skipped: str | None = None
+    solver_s: float = 0.0
+    wall_s: float = 0.0
+    study_done: bool = False
+
+
+# ----------------------------------------------------------------------------- solver glue
+def _solver_missing(what: str) -> RuntimeError:
+    return RuntimeError(
+        f"{what} is not available in this railquake version ({railquake_version()})"
+    )
+
+
+@lru_cache(maxsize=512)
+def _sine_motion(period: float, amplitude_gal: float, cycles: int, ramp: float, free: float):  # type: ignore[no-untyped-def]
+    import solver
+
+    return solver.Motion.sine(
+        period, amplitude_gal, cycles=cycles, ramp_cycles=ramp, free_vibration=free
+    )
+
+
+@lru_cache(maxsize=64)
+def _design_motion(name: str):  # type: ignore[no-untyped-def]
+    try:
+        from solver import design_motions
+    except ImportError:
+        raise _solver_missing("the design-motion suite (solver.design_motions)") from None
+    return design_motions.get(name)
+
+
+@lru_cache(maxsize=16)
+def _vehicle(preset: str, overrides: tuple[tuple[str, float], ...]):  # type: ignore[no-untyped-def]
+    import solver
+
+    vehicle_cls = getattr(solver, "Vehicle", None)
+    if vehicle_cls is None:
+        try:
+            from solver.vehicle import Vehicle as vehicle_cls  # type: ignore[no-redef]
+        except ImportError:
+            raise _solver_missing("the detailed model's vehicle (solver.Vehicle)") from None
+    factory = getattr(vehicle_cls, preset, None)
+    if factory is None:
+        raise ValueError(f"vehicle.preset: unknown preset {preset!r}")
+    v = factory()
+    if overrides:
+        names = {f.name for f in dataclasses.fields(v)}
+        bad = [k for k, _ in overrides if k not in names]
+        if bad:
+            raise ValueError(
+                f"vehicle.overrides: unknown field(s) {', '.join(bad)}; "
+                f"allowed: {', '.join(sorted(names))}"
+            )
+        v = dataclasses.replace(v, **dict(overrides))
+    return v
+
+
+def vehicle_for(defn: StudyDefinition) -> Any:
+    """The solver.Vehicle of a study (preset with overrides applied)."""
+    return _vehicle(defn.vehicle.preset, tuple(sorted(defn.vehicle.overrides.items())))
+
+
+def run_detailed_fn() -> Callable[..., Any]:
+    """solver.run_detailed, or a clear RuntimeError while the detailed model is missing."""
+    import solver
+
+    fn = getattr(solver, "run_detailed", None)
+    if fn is None:
+        try:
+            from solver.detailed import run_detailed as fn  # type: ignore[no-redef]
+        except ImportError:
+            raise _solver_missing("the detailed model (solver.run_detailed)") from None
+    return fn
+
+
+def motion_from_row(row: MotionRow) -> Any:
+    """A solver.Motion from a stored motion row (samples in the row's units)."""
+    import numpy as np
+
+    import solver
+
+    samples = np.frombuffer(row.samples, dtype=np.dtype(row.dtype)).astype(np.float64)
+    return solver.Motion.from_array(
+        samples, row.dt, unit=row.units, name=row.name, kind=row.kind, motion_id=row.id
+    )
+
+
+def build_motion(
+    defn: StudyDefinition, c: CaseCoords, records: Callable[[int], Any] | None = None
+) -> Any:
+    """The input motion of case ``c`` (solver.Motion, m/s^2). ``records(id)`` gives a stored one."""
+    if c.wave == "sine":
+        s = defn.suites.sine
+        if s is None:
+            raise ValueError("case: a sine case in a study without a sine suite")
+        return _sine_motion(
+            c.period_s, c.amplitude_gal, s.cycles, s.ramp_cycles, s.free_vibration_s
+        )
+    if c.wave.startswith("design:"):
+        return _design_motion(c.wave.removeprefix("design:"))
+    if c.wave.startswith("record:"):
+        if records is None:
+            raise ValueError(f"case: {c.wave} needs the stored motions")
+        return records(int(c.wave.removeprefix("record:")))
+    raise ValueError(f"case: unknown wave {c.wave!r}")
+
+
+def compute_case(
+    defn: StudyDefinition,
+    c: CaseCoords,
+    records: Callable[[int], Any] | None = None,
+    record: bool = False,
+) -> Any:
+    """Run one case (solver.Result or DetailedResult); ``record=True`` keeps time histories."""
+    import solver
+
+    st = defn.structure
+    structure = solver.Structure(
+        c.T_eq, c.w_s, k_hy=st.k_hy, k_hmax=st.k_hmax, hysteresis=st.hysteresis, damping=st.damping
+    )
+    motion = build_motion(defn, c, records)
+    dt = defn.solver.dt
+    if c.model == "simplified":
+        return solver.run_simplified(structure, motion, dt=dt, record=record)
+    if c.model == "detailed":
+        run = run_detailed_fn()
+        return run(
+            structure,
+            motion,
+            vehicle=vehicle_for(defn),
+            dt=dt,
+            record=record,
+            keep_on_track=defn.vehicle.keep_on_track,
+        )
+    raise ValueError(f"case: unknown model {c.model!r}")
+
+
+# ----------------------------------------------------------------------------- storage
+def _finite(x: Any) -> Any:
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
+
+
+def _num(summary: dict[str, Any], key: str) -> float | None:
+    v = summary.get(key)
+    if v is None or isinstance(v, (bool, str)):
+        return None
+    v = float(v)
+    return v if math.isfinite(v) else None
+
+
+def result_row(case_id: int, study_id: int, result: Any, compute_s: float) -> dict[str, Any]:
+    """The ``results`` row of a solver result (a dict for a bulk insert)."""
+    summary = {k: _finite(v) for k, v in result.summary().items()}
+    status = str(summary.get("status", "ok"))
+    ratio = _num(summary, "min_wheel_load_ratio")
+    unloaded = (
+        status == "wheel_unloaded"
+        or bool(summary.get("wheel_unloaded"))
+        or summary.get("unloaded_time_s") is not None
+        or (ratio is not None and ratio <= 0.0)
+    )
+    n_steps = summary.get("n_steps")
+    iters = summary.get("newton_iterations")
+    return {
+        "case_id": case_id,
+        "study_id": study_id,
+        "status": status,
+        "wheel_unloaded": bool(unloaded),
+        "max_disp_m": _num(summary, "max_disp_m") or 0.0,
+        "residual_disp_m": _num(summary, "residual_disp_m"),
+        "max_abs_acc_m_s2": _num(summary, "max_abs_acc_m_s2"),
+        "max_force_N": _num(summary, "max_force_N"),
+        "max_flange_force_N": _num(summary, "max_flange_force_N"),
+        "max_creep_force_N": _num(summary, "max_creep_force_N"),
+        "min_wheel_load_ratio": ratio,
+        "n_steps": int(n_steps) if n_steps is not None else None,
+        "dt": _num(summary, "dt"),
+        "newton_iterations": int(iters) if iters is not None else None,
+        "compute_s": compute_s,
+        "railquake_version": railquake_version(),
+        "summary": summary,
+        "created_at": utcnow(),
+    }
+
+
+def upsert_results(session: Session, rows: list[dict[str, Any]]) -> int:
+    """Insert result rows, doing nothing for a case that already has one; return rows written."""
+    if not rows:
+        return 0
+    table = ResultRow.__table__
+    # attribute names -> column names (max_force_N -> max_force_n)
+    cols = {a.key: a.columns[0].name for a in ResultRow.__mapper__.column_attrs}
+    values = [{cols[k]: v for k, v in r.items()} for r in rows]
+    dialect = session.get_bind().dialect.name
+    if dialect == "postgresql":
+        from sqlalchemy.dialects.postgresql import insert as pg_insert
+
+        stmt = pg_insert(table).on_conflict_do_nothing(index_elements=["case_id"])
+    elif dialect == "sqlite":
+        from sqlalchemy.dialects.sqlite import insert as sqlite_insert
+
+        stmt = sqlite_insert(table).on_conflict_do_nothing(index_elements=["case_id"])
+    else:
+        existing = set(
+            session.scalars(
+                select(ResultRow.case_id).where(ResultRow.case_id.in_([r["case_id"] for r in rows]))
+            )
+        )
+        values = [v for v in values if v["case_id"] not in existing]
+        if not values:
+            return 0
+        stmt = table.insert()
+    if dialect in ("postgresql", "sqlite"):
+        # RETURNING gives the rows really inserted (rowcount is unreliable for executemany)
+        res = session.execute(stmt.returning(table.c.case_id), values)
+        return len(res.all())
+    session.execute(stmt, values)
+    return len(values)
+
+
+def _fail_study(session_factory: Callable[[], Session], study_id: int, message: str) -> None:
+    with session_factory() as s, s.begin():
+        s.execute(
+            update(Study)
+            .where(Study.id == study_id, Study.status.in_(("queued", "running")))
+            .values(status="failed", error=message[:4000], finished_at=utcnow())
+        )
+
+
+def run_batch(
+    study_id: int,
+    batch: int,
+    db_url: str | None = None,
+    expected_hash: str | None = None,
+) -> BatchReport:
+    """Compute the cases of ``batch`` of study ``study_id`` that have no result yet, and store them.
+
+    ``db_url``: the database (default: the settings'); ``expected_hash``: the definition hash the
+    batch was dispatched with (refused if the stored study differs). Raises
+    :class:`StudyNotFound` / :class:`VersionMismatch` (permanent), sqlalchemy's OperationalError
+    (transient: retry), or :class:`BatchError` when a case fails (the study is marked failed).
+    """
+    from service.db import session_factory
+
+    t_wall = time.perf_counter()
+    factory = session_factory(db_url)
+    report = BatchReport(study_id, batch)
+    mismatch = ""
+    with factory() as s, s.begin():
+        study = s.get(Study, study_id)
+        if study is None:
+            raise StudyNotFound(f"study {study_id}: not found in this worker's database")
+        if expected_hash is not None and study.definition_hash != expected_hash:
+            raise VersionMismatch(
+                f"study {study_id}: its definition hash {study.definition_hash[:12]} differs from "
+                f"the dispatched {expected_hash[:12]}; refusing to mix results"
+            )
+        if study.status in ("cancelled", "failed", "done"):
+            report.skipped = study.status
+            report.wall_s = time.perf_counter() - t_wall
+            return report
+        version = railquake_version()
+        if study.railquake_version != version:
+            msg = (
+                f"study {study_id} was created by railquake {study.railquake_version}; this worker "
+                f"runs {version}; refusing to mix results across versions"
+            )
+            study.status = "failed"
+            study.error = msg
+            study.finished_at = utcnow()
+            mismatch = msg
+    if mismatch:  # raised after the block, so that the failed status is committed
+        raise VersionMismatch(mismatch)
+    with factory() as s, s.begin():
+        study = s.get(Study, study_id)
+        assert study is not None
+        defn = StudyDefinition.model_validate(study.definition)
+        has_result = select(ResultRow.case_id).where(ResultRow.case_id == Case.id).exists()
+        rows = s.execute(
+            select(
+                Case.id,
+                Case.model,
+                Case.T_eq,
+                Case.w_s,
+                Case.wave,
+                Case.amplitude_gal,
+                Case.period_s,
+            )
+            .where(Case.study_id == study_id, Case.batch == batch, ~has_result)
+            .order_by(Case.idx)
+        ).all()
+        n_total = study.n_cases
+        record_ids = sorted(
+            {int(r.wave.removeprefix("record:")) for r in rows if r.wave.startswith("record:")}
+        )
+        records: dict[int, Any] = {}
+        if record_ids:
+            for m in s.scalars(select(MotionRow).where(MotionRow.id.in_(record_ids))):
+                records[m.id] = motion_from_row(m)
+        if study.status == "queued":
+            study.status = "running"
+            study.started_at = study.started_at or utcnow()
+    report.n_cases = len(rows)
+
+    def _record(mid: int) -> Any:
+        if mid not in records:
+            raise ValueError(f"record:{mid}: the stored motion is missing")
+        return records[mid]
+
+    out: list[dict[str, Any]] = []
+    for r in rows:
+        c = CaseCoords(r.model, r.T_eq, r.w_s, r.wave, r.amplitude_gal, r.period_s)
+        t0 = time.perf_counter()
+        try:
+            res = compute_case(defn, c, _record)
+        except Exception as exc:
+            msg = f"case {r.id} {tuple(c)}: {type(exc).__name__}: {exc}"
+            _fail_study(factory, study_id, msg)
+            raise BatchError(msg) from exc
+        dt_case = time.perf_counter() - t0
+        report.solver_s += dt_case
+        out.append(result_row(r.id, study_id, res, dt_case))
+    report.n_computed = len(out)
+
+    if out:
+        with factory() as s, s.begin():
+            report.n_written = upsert_results(s, out)
+            s.execute(
+                update(Case).where(Case.id.in_([r["case_id"] for r in out])).values(status="done")
+            )
+    # counted after our commit: the last batch to commit sees every result
+    with factory() as s, s.begin():
+        n_done = s.scalar(select(func.count()).where(ResultRow.study_id == study_id)) or 0
+        if n_done >= n_total:
+            s.execute(
+                update(Study)
+                .where(Study.id == study_id, Study.status.in_(("queued", "running")))
+                .values(status="done", finished_at=utcnow())
+            )
+            report.study_done = True
+    report.wall_s = time.perf_counter() - t_wall
+    return report

@@ -1,0 +1,200 @@
+"""The local executor: the study's batches in a process pool on this machine, no servers.
+
+Each process runs :func:`worker.batch.run_batch` (the same function as the Celery task) and
+writes its results to the database itself (SQLite in WAL mode takes concurrent writers). On
+Linux the pool forks, after the parent has compiled/loaded the solver's numba kernels, so a
+worker starts in milliseconds. A batch failing with a transient database error
+(sqlalchemy OperationalError, e.g. "database is locked") is retried up to
+:data:`MAX_RETRIES` times. When the study is cancelled (from another process, or by Ctrl-C
+here) the batches not yet started are dropped and the running ones finish.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import signal
+import sys
+import time
+from collections.abc import Callable
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from dataclasses import dataclass, field
+
+from sqlalchemy import func, select
+from sqlalchemy.exc import OperationalError
+
+from worker.batch import BatchReport, run_batch
+
+MAX_RETRIES = 3
+POLL_S = 0.5  # how often the study's status is checked for a cancel, s
+
+
+@dataclass
+class LocalReport:
+    """What :func:`run_local` did. Times in s; ``solver_s`` is summed over the workers."""
+
+    study_id: int
+    workers: int
+    n_batches: int = 0
+    n_computed: int = 0
+    solver_s: float = 0.0
+    batch_wall_s: float = 0.0
+    wall_s: float = 0.0
+    status: str = ""
+    cancelled: bool = False
+    reports: list[BatchReport] = field(default_factory=list)
+
+
+def _child_init() -> None:
+    """Pool initializer: forget the parent's database engines, leave Ctrl-C to the parent."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    from service import db
+
+    db.dispose_engines(close=False)
+
+
+def warm_up(models: set[str]) -> None:
+    """Compile/load the numba kernels in this process (children forked later inherit them)."""
+    import solver
+
+    m = solver.Motion.sine(1.0, 10.0, cycles=2, free_vibration=0.0, dt=0.01)
+    if "simplified" in models:
+        solver.run_simplified(solver.Structure(1.0, 100.0), m)
+    if "detailed" in models:
+        from worker.batch import run_detailed_fn, vehicle_for  # noqa: F401
+
+        try:
+            run_detailed_fn()(solver.Structure(1.0, 100.0), m.scaled(0.0))
+        except Exception:
+            pass  # a missing or failing detailed model reports itself in the batch
+
+
+def _counts(db_url: str | None, study_id: int) -> tuple[str, int, int, set[str]]:
+    from service.db import session_factory
+    from service.models import ResultRow, Study
+
+    with session_factory(db_url)() as s:
+        study = s.get(Study, study_id)
+        if study is None:
+            raise LookupError(f"study {study_id}: not found")
+        n = s.scalar(select(func.count()).where(ResultRow.study_id == study_id)) or 0
+        return study.status, int(n), study.n_cases, set(study.definition.get("models", []))
+
+
+def _set_cancelled(db_url: str | None, study_id: int) -> None:
+    from sqlalchemy import update
+
+    from service.db import session_factory
+    from service.models import Study, utcnow
+
+    with session_factory(db_url)() as s, s.begin():
+        s.execute(
+            update(Study)
+            .where(Study.id == study_id, Study.status.in_(("queued", "running")))
+            .values(status="cancelled", finished_at=utcnow())
+        )
+
+
+def run_local(
+    study_id: int,
+    workers: int | None = None,
+    db_url: str | None = None,
+    on_progress: Callable[[int, int], None] | None = None,
+    inline: bool = False,
+) -> LocalReport:
+    """Run the pending batches of study ``study_id`` with ``workers`` processes.
+
+    ``workers`` defaults to ``RAILQUAKE_LOCAL_WORKERS`` or os.cpu_count(); ``inline=True`` runs
+    the batches in this process (tests, debugging). ``on_progress(results_stored, n_cases)`` is
+    called after every batch. Returns a :class:`LocalReport`; the study's final status is in
+    ``report.status``. KeyboardInterrupt cancels the study, then propagates.
+    """
+    from service.db import session_factory
+    from service.execution import pending_batches
+    from service.models import Study
+    from service.settings import get_settings
+
+    t0 = time.perf_counter()
+    n_workers = workers or get_settings().local_workers or os.cpu_count() or 1
+    if n_workers < 1:
+        raise ValueError(f"workers: {workers}; must be >= 1")
+    report = LocalReport(study_id, n_workers)
+    with session_factory(db_url)() as s:
+        study = s.get(Study, study_id)
+        if study is None:
+            raise LookupError(f"study {study_id}: not found")
+        expected_hash = study.definition_hash
+        if study.status in ("cancelled", "failed"):
+            study.status = "queued"
+            study.error = None
+            study.finished_at = None
+        study.executor = "local"
+        s.commit()
+        batches = pending_batches(s, study_id)
+    report.n_batches = len(batches)
+    status, done, n_cases, models = _counts(db_url, study_id)
+    if on_progress:
+        on_progress(done, n_cases)
+
+    def account(r: BatchReport) -> None:
+        nonlocal done
+        report.reports.append(r)
+        report.n_computed += r.n_computed
+        report.solver_s += r.solver_s
+        report.batch_wall_s += r.wall_s
+        done += r.n_written
+        if on_progress:
+            on_progress(done, n_cases)
+
+    if inline:
+        for b in batches:
+            if _counts(db_url, study_id)[0] == "cancelled":
+                report.cancelled = True
+                break
+            account(run_batch(study_id, b, db_url, expected_hash))
+    elif batches:
+        warm_up(models)
+        ctx = multiprocessing.get_context("fork" if sys.platform.startswith("linux") else "spawn")
+        pool = ProcessPoolExecutor(
+            max_workers=min(n_workers, len(batches)), mp_context=ctx, initializer=_child_init
+        )
+        futures: dict[Future[BatchReport], tuple[int, int]] = {}
+        try:
+            for b in batches:
+                futures[pool.submit(run_batch, study_id, b, db_url, expected_hash)] = (b, 0)
+            last_poll = time.perf_counter()
+            while futures:
+                finished, _ = wait(list(futures), timeout=POLL_S, return_when=FIRST_COMPLETED)
+                for f in finished:
+                    b, tries = futures.pop(f)
+                    try:
+                        account(f.result())
+                    except OperationalError:
+                        if tries >= MAX_RETRIES:
+                            raise
+                        time.sleep(0.2 * (tries + 1))
+                        nf = pool.submit(run_batch, study_id, b, db_url, expected_hash)
+                        futures[nf] = (b, tries + 1)
+                if time.perf_counter() - last_poll >= POLL_S:
+                    last_poll = time.perf_counter()
+                    if _counts(db_url, study_id)[0] == "cancelled":
+                        report.cancelled = True
+                        for f in list(futures):
+                            if f.cancel():
+                                futures.pop(f)
+        except KeyboardInterrupt:
+            _set_cancelled(db_url, study_id)
+            report.cancelled = True
+            pool.shutdown(wait=True, cancel_futures=True)
+            raise
+        except BaseException:
+            pool.shutdown(wait=True, cancel_futures=True)
+            raise
+        pool.shutdown(wait=True)
+    status, done, n_cases, _ = _counts(db_url, study_id)
+    report.status = status
+    report.cancelled = report.cancelled or status == "cancelled"
+    report.wall_s = time.perf_counter() - t0
+    if on_progress:
+        on_progress(done, n_cases)
+    return report
