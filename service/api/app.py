@@ -11,8 +11,8 @@ from importlib.metadata import PackageNotFoundError
 from importlib.metadata import version as _pkg_version
 from pathlib import Path
 
-from fastapi import FastAPI
-from fastapi.responses import FileResponse, RedirectResponse
+from fastapi import FastAPI, Request
+from fastapi.responses import FileResponse, JSONResponse, RedirectResponse
 from fastapi.staticfiles import StaticFiles
 from pydantic import Field
 from sqlalchemy import Engine
@@ -93,6 +93,13 @@ def create_app(
     app.state.settings = settings
     app.state.engine = engine
     app.state.sessionmaker = factory
+
+    from service.execution import NotFound
+
+    @app.exception_handler(NotFound)
+    async def _not_found(request: Request, exc: NotFound) -> JSONResponse:
+        # another owner's id answers exactly like a missing one
+        return JSONResponse(status_code=404, content={"detail": str(exc)})
 
     app.include_router(routes_health.router)
     app.include_router(routes_studies.router)

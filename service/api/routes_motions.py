@@ -7,7 +7,6 @@ Samples are stored once, as little-endian float64 in m/s^2; a study refers to th
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 from datetime import datetime
@@ -16,10 +15,9 @@ from typing import Annotated, Any, Literal
 import numpy as np
 from fastapi import APIRouter, File, Form, HTTPException, Query, UploadFile, status
 from pydantic import BaseModel
-from sqlalchemy import func, select
 
-from service.api.deps import CurrentOwner, SessionDep, SettingsDep, not_found
-from service.models import MotionRow
+from service import queries
+from service.api.deps import CurrentOwner, SessionDep, SettingsDep
 
 router = APIRouter(prefix="/motions", tags=["motions"])
 
@@ -162,25 +160,19 @@ async def upload_motion(
         motion = records.read_bytes(data, name=label, format=format, dt=dt, unit=unit)
     except ValueError as exc:
         raise _unprocessable("file", str(exc)) from None
-    samples = np.ascontiguousarray(motion.acc, dtype="<f8").tobytes()
     meta = _jsonable(dict(motion.meta))
     meta["pga_gal"] = float(motion.pga_gal)
-    meta.setdefault("file_sha256", hashlib.sha256(data).hexdigest())
-    row = MotionRow(
-        owner=owner,
-        name=label,
-        kind="record",
-        dt=float(motion.dt),
-        n=int(motion.acc.size),
-        dtype="<f8",
-        samples=samples,
+    row = queries.store_motion(
+        session,
+        owner,
+        label,
+        motion.acc,
+        motion.dt,
         units="m/s2",
+        kind="record",
         source_format=str(motion.meta.get("source_format") or format or "") or None,
-        sha256=hashlib.sha256(samples).hexdigest(),
         meta=meta,
     )
-    session.add(row)
-    session.flush()
     return _out(row)
 
 
@@ -192,15 +184,7 @@ def list_motions(
     offset: Annotated[int, Query(ge=0, le=10_000_000)] = 0,
 ) -> MotionPage:
     """The caller's motions, newest first."""
-    cols = [c for c in MotionRow.__table__.c if c.name != "samples"]
-    total = session.scalar(select(func.count()).where(MotionRow.owner == owner)) or 0
-    rows = session.execute(
-        select(*cols)
-        .where(MotionRow.owner == owner)
-        .order_by(MotionRow.id.desc())
-        .limit(limit)
-        .offset(offset)
-    ).all()
+    rows, total = queries.list_motions(session, owner, offset=offset, limit=limit)
     return MotionPage(items=[_out(r) for r in rows], total=total, limit=limit, offset=offset)
 
 
@@ -218,9 +202,7 @@ def get_motion(
     from solver import spectrum
     from solver.units import GAL
 
-    row = session.get(MotionRow, motion_id)
-    if row is None or row.owner != owner:
-        raise not_found("motion", motion_id)
+    row = queries.get_motion(session, owner, motion_id)
     if not t_max > t_min:
         raise _unprocessable("t_max", f"t_max ({t_max} s) must be > t_min ({t_min} s)")
     acc = np.frombuffer(row.samples, dtype=np.dtype(row.dtype)).astype(np.float64)

@@ -8,30 +8,24 @@ else to a local process pool in a background thread of this server.
 
 from __future__ import annotations
 
+import io
 import json
 import tomllib
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, File, HTTPException, Query, Response, UploadFile, status
 from fastapi.encoders import jsonable_encoder
+from fastapi.responses import StreamingResponse
 from pydantic import ValidationError
 
+from service import queries
 from service.api import schemas, views
-from service.api.deps import CurrentOwner, SessionDep, SettingsDep, not_found
+from service.api.deps import CurrentOwner, SessionDep, SettingsDep
 from service.study_schema import StudyDefinition
 
 router = APIRouter(prefix="/studies", tags=["studies"])
 
 ERRORS_404 = {404: {"description": "no such study for this token's owner"}}
-
-
-def _owned(session: Any, owner: str, study_id: int) -> Any:
-    from service.models import Study
-
-    study = session.get(Study, study_id)
-    if study is None or study.owner != owner:
-        raise not_found("study", study_id)
-    return study
 
 
 def _submit(session: Any, owner: str, settings: Any, defn: StudyDefinition) -> Any:
@@ -146,25 +140,18 @@ def list_studies(
     session: SessionDep,
     limit: Annotated[int, Query(ge=1, le=500)] = 20,
     offset: Annotated[int, Query(ge=0, le=10_000_000)] = 0,
-    status_: Annotated[str | None, Query(alias="status", max_length=16)] = None,
 ) -> schemas.StudyPage:
     """The caller's studies, newest first, with their progress."""
-    rows, total = views.owned_studies(session, owner, limit, offset, status_)
-    counts = views.result_counts(session, [s.id for s in rows])
+    infos, total = queries.list_studies(session, owner, offset=offset, limit=limit)
     return schemas.StudyPage(
-        items=[views.summary(s, counts.get(s.id, {})) for s in rows],
-        total=total,
-        limit=limit,
-        offset=offset,
+        items=[views.study_summary(i) for i in infos], total=total, limit=limit, offset=offset
     )
 
 
 @router.get("/{study_id}", response_model=schemas.StudyDetail, responses=ERRORS_404)
 def get_study(owner: CurrentOwner, session: SessionDep, study_id: int) -> schemas.StudyDetail:
     """Status, counts by outcome, progress, timings and definition of a study."""
-    study = _owned(session, owner, study_id)
-    counts = views.result_counts(session, [study.id]).get(study.id, {})
-    return views.detail(study, counts)
+    return views.study_detail(queries.study_status(session, owner, study_id, with_definition=True))
 
 
 @router.post("/{study_id}/cancel", response_model=schemas.StudyDetail, responses=ERRORS_404)
@@ -172,19 +159,156 @@ def cancel_study(owner: CurrentOwner, session: SessionDep, study_id: int) -> sch
     """Cancel a queued or running study: its pending batches will not run (idempotent)."""
     from service import execution
 
-    _owned(session, owner, study_id)
-    study = execution.cancel_study(session, owner, study_id)
-    counts = views.result_counts(session, [study.id]).get(study.id, {})
-    return views.detail(study, counts)
+    execution.cancel_study(session, owner, study_id)
+    return views.study_detail(queries.study_status(session, owner, study_id, with_definition=True))
 
 
 @router.delete("/{study_id}", status_code=status.HTTP_204_NO_CONTENT, responses=ERRORS_404)
 def delete_study(owner: CurrentOwner, session: SessionDep, study_id: int) -> Response:
-    """Delete a study with its cases and results (a running study is cancelled first)."""
+    """Delete a study with its cases and results (a queued or running study is cancelled
+    first; batches already running finish and their results are dropped)."""
     from service import execution
 
-    study = _owned(session, owner, study_id)
-    if study.status in ("queued", "running"):
-        execution.cancel_study(session, owner, study_id)
+    execution.cancel_study(session, owner, study_id)
     execution.delete_study(session, owner, study_id)
     return Response(status_code=status.HTTP_204_NO_CONTENT)
+
+
+# ----------------------------------------------------------------------------- results
+
+Model = Literal["simplified", "detailed"]
+CaseStatus = Literal["pending", "ok", "wheel_unloaded", "derailed", "diverged"]
+Finite = Annotated[float, Query(gt=0, le=1e6, allow_inf_nan=False)]
+
+
+@router.get("/{study_id}/spectra", response_model=schemas.SpectraAnswer, responses=ERRORS_404)
+def get_spectra(
+    owner: CurrentOwner,
+    session: SessionDep,
+    study_id: int,
+    model: Model | None = None,
+    T_eq: Annotated[float | None, Finite] = None,
+    w_s: Annotated[float | None, Finite] = None,
+    amplitude: Annotated[float | None, Finite] = None,
+) -> schemas.SpectraAnswer:
+    """Displacement response spectra (peak mm over the sine periods), filtered by model, T_eq
+    (s), w_s (kN/m) and amplitude (gal) (the paper's Fig. 6a)."""
+    series = queries.spectra(session, owner, study_id, model, T_eq, w_s, amplitude)
+    return schemas.SpectraAnswer(series=[s.to_dict() for s in series])  # type: ignore[misc]
+
+
+@router.get(
+    "/{study_id}/correlation", response_model=schemas.CorrelationAnswer, responses=ERRORS_404
+)
+def get_correlation(
+    owner: CurrentOwner,
+    session: SessionDep,
+    study_id: int,
+    amplitude: Annotated[float | None, Finite] = None,
+) -> schemas.CorrelationAnswer:
+    """Correlation of the detailed and simplified spectra on the T_eq × w_s grid, one grid per
+    sine amplitude or only ``amplitude`` (gal) (the paper's Fig. 6b). Empty without both models."""
+    grids = queries.correlation_grid(session, owner, study_id, amplitude)
+    return schemas.CorrelationAnswer(grids=[g.to_dict() for g in grids])  # type: ignore[misc]
+
+
+@router.get("/{study_id}/ratios", response_model=schemas.RatioAnswer, responses=ERRORS_404)
+def get_ratios(
+    owner: CurrentOwner,
+    session: SessionDep,
+    study_id: int,
+    motion: Annotated[
+        str | None,
+        Query(max_length=100, description="a wave key (design:L1/G3, record:5) or L1/G3"),
+    ] = None,
+) -> schemas.RatioAnswer:
+    """Displacement ratio simplified / detailed on the T_eq × w_s grid, one grid per design
+    motion or record, or only ``motion`` (the paper's Fig. 8)."""
+    grids = queries.ratio_grid(session, owner, study_id, motion)
+    return schemas.RatioAnswer(grids=[g.to_dict() for g in grids])  # type: ignore[misc]
+
+
+@router.get("/{study_id}/cases", response_model=schemas.CasePage, responses=ERRORS_404)
+def list_cases(
+    owner: CurrentOwner,
+    session: SessionDep,
+    study_id: int,
+    model: Model | None = None,
+    T_eq: Annotated[float | None, Finite] = None,
+    w_s: Annotated[float | None, Finite] = None,
+    wave: Annotated[str | None, Query(max_length=100)] = None,
+    amplitude: Annotated[float | None, Finite] = None,
+    period: Annotated[float | None, Finite] = None,
+    status_: Annotated[CaseStatus | None, Query(alias="status")] = None,
+    limit: Annotated[int, Query(ge=1, le=1000)] = 100,
+    offset: Annotated[int, Query(ge=0, le=10_000_000)] = 0,
+) -> schemas.CasePage:
+    """A page of the study's cases in expansion order, filtered by coordinates and status."""
+    infos, total = queries.list_cases(
+        session,
+        owner,
+        study_id,
+        model=model,
+        T_eq=T_eq,
+        w_s=w_s,
+        wave=wave,
+        amplitude=amplitude,
+        period=period,
+        status=status_,
+        offset=offset,
+        limit=limit,
+    )
+    return schemas.CasePage(
+        items=[views.case_out(i) for i in infos], total=total, limit=limit, offset=offset
+    )
+
+
+@router.get("/{study_id}/cases/{case_id}", response_model=schemas.CaseDetail, responses=ERRORS_404)
+def get_case(
+    owner: CurrentOwner, session: SessionDep, study_id: int, case_id: int
+) -> schemas.CaseDetail:
+    """One case: coordinates, peaks (mm, gal, kN), outcome and the stored result summary."""
+    info = queries.get_case(session, owner, study_id, case_id)
+    return views.case_out(info, with_summary=True)  # type: ignore[return-value]
+
+
+@router.get(
+    "/{study_id}/cases/{case_id}/history",
+    response_model=schemas.HistoryAnswer,
+    responses={**ERRORS_404, 503: {"description": "the case's model is not available"}},
+)
+def get_case_history(
+    owner: CurrentOwner,
+    session: SessionDep,
+    settings: SettingsDep,
+    study_id: int,
+    case_id: int,
+    max_points: Annotated[int | None, Query(ge=10, le=100_000)] = None,
+) -> schemas.HistoryAnswer:
+    """Time histories of one case, recomputed on demand from its definition (record=True) and
+    decimated to at most ``max_points`` (default 5,000) points (the paper's Fig. 7)."""
+    from service import execution
+
+    info = queries.get_case(session, owner, study_id, case_id)
+    bound = settings.history_max_points  # type: ignore[attr-defined]
+    try:
+        result = execution.recompute_case(session, owner, study_id, case_id, record=True)
+    except RuntimeError as exc:  # a model missing from this installation
+        raise HTTPException(status.HTTP_503_SERVICE_UNAVAILABLE, detail=str(exc)) from None
+    return views.history_answer(info, result, min(max_points or bound, bound))
+
+
+@router.get(
+    "/{study_id}/export.csv",
+    response_class=StreamingResponse,
+    responses={200: {"content": {"text/csv": {}}}, **ERRORS_404},
+)
+def export_csv(owner: CurrentOwner, session: SessionDep, study_id: int) -> StreamingResponse:
+    """Every case of the study as CSV: coordinates, outcome and peaks (mm, kN)."""
+    buf = io.StringIO()
+    queries.write_cases_csv(session, owner, study_id, buf)
+    return StreamingResponse(
+        iter([buf.getvalue()]),
+        media_type="text/csv",
+        headers={"Content-Disposition": f'attachment; filename="study-{study_id}.csv"'},
+    )

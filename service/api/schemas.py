@@ -21,15 +21,18 @@ class StudyCreated(BaseModel):
 
 
 class StudySummary(BaseModel):
-    """A study's state: ``progress`` is results stored / cases (0..1)."""
+    """A study's state: ``progress`` is results stored / cases (0..1); times in s."""
 
     id: int
     name: str
-    status: str
+    status: str = Field(description="queued, running, done, cancelled or failed")
     n_cases: int
-    n_done: int
+    n_results: int = Field(description="results stored")
     progress: float
+    n_batches: int
+    est_compute_s: float = Field(description="estimated compute of the whole study, s")
     executor: str | None
+    error: str | None
     created_at: datetime
     started_at: datetime | None
     finished_at: datetime | None
@@ -57,61 +60,61 @@ class Axes(BaseModel):
 
 
 class StudyDetail(StudySummary):
-    """Status, counts, timings, provenance and the resolved definition of a study."""
+    """Status, counts by outcome, timings, provenance and the resolved definition of a study."""
 
-    counts: dict[str, int] = Field(
-        description="cases by outcome: pending, ok, wheel_unloaded, derailed, diverged"
-    )
-    n_batches: int
-    est_compute_s: float
-    error: str | None
     railquake_version: str
     definition_hash: str
+    outcomes: dict[str, dict[str, int]] = Field(
+        description="per model: ok, wheel_unloaded, derailed, diverged, pending, total"
+    )
     definition: dict[str, Any]
     axes: Axes
 
 
-class Grid(BaseModel):
-    """Values on the T_eq × w_s grid: ``values[i][j]`` for ``T_eq[i]``, ``w_s[j]``; null when
-    not available (missing results or an undefined coefficient)."""
-
-    values: list[list[float | None]]
-    n_included: int | None = Field(None, description="results included")
-    n_excluded: int | None = Field(
-        None, description="results left out (derailed or diverged, i.e. truncated runs)"
-    )
-
-
-class CorrelationGrid(Grid):
-    """Correlation of the detailed and simplified displacement spectra at one amplitude."""
+class CorrelationGrid(BaseModel):
+    """Pearson correlation of the detailed and simplified displacement spectra at one amplitude:
+    ``r[i][j]`` for ``T_eq[i]`` (s), ``w_s[j]`` (kN/m); null where undefined. ``n_points`` periods
+    used, ``n_excluded`` left out (a run stopped early), ``n_pending`` not computed yet."""
 
     amplitude_gal: float
+    T_eq: list[float]
+    w_s: list[float]
+    r: list[list[float | None]]
+    n_points: list[list[int]]
+    n_excluded: list[list[int]]
+    n_pending: list[list[int]]
 
 
 class CorrelationAnswer(BaseModel):
     """``GET /studies/{id}/correlation``: one grid per sine amplitude (the paper's Fig. 6b)."""
 
-    T_eq: list[float]
-    w_s: list[float]
     grids: list[CorrelationGrid]
 
 
-class RatioGrid(Grid):
-    """Peak simplified / peak detailed displacement for one design motion or record."""
+class RatioGrid(BaseModel):
+    """Peak simplified / peak detailed displacement for one design motion or record:
+    ``ratio[i][j]`` for ``T_eq[i]`` (s), ``w_s[j]`` (kN/m), null when either run stopped early
+    or is not computed; the peaks (mm) and both statuses."""
 
-    motion: str
+    wave: str
+    T_eq: list[float]
+    w_s: list[float]
+    ratio: list[list[float | None]]
+    simplified_mm: list[list[float | None]]
+    detailed_mm: list[list[float | None]]
+    simplified_status: list[list[str | None]]
+    detailed_status: list[list[str | None]]
 
 
 class RatioAnswer(BaseModel):
     """``GET /studies/{id}/ratios``: one grid per motion (the paper's Fig. 8)."""
 
-    T_eq: list[float]
-    w_s: list[float]
     grids: list[RatioGrid]
 
 
 class SpectrumSeries(BaseModel):
-    """Peak structure displacement (mm) against sine input period (s) for one model/structure."""
+    """Peak structure displacement (mm) against sine input period (s) for one model/structure;
+    null (status null) where not computed yet."""
 
     model: str
     T_eq: float
@@ -132,6 +135,7 @@ class CaseOut(BaseModel):
     """A case's coordinates and, when computed, its peaks and outcome (mm, gal, kN)."""
 
     id: int
+    idx: int = Field(description="position in the study's expansion order")
     model: str
     T_eq: float
     w_s: float

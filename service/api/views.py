@@ -1,67 +1,14 @@
-"""Shaping stored rows into API answers: study summaries, axes, case rows in mm, gal and kN.
-
-Pure functions of a Session (and an owner where rows are looked up); the routes call them.
+"""Shaping query results into API answers: a study's axes, case rows and time histories in edge
+units (mm, gal, kN). Pure functions; the routes call them after :mod:`service.queries`.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from typing import Any
 
-from sqlalchemy import func, select
-from sqlalchemy.orm import Session
-
 from service.api import schemas
-from service.models import ResultRow, Study, utcnow
 from service.study_schema import StudyDefinition
-
-OUTCOMES = ("ok", "wheel_unloaded", "derailed", "diverged")
-
-
-def result_counts(session: Session, study_ids: Sequence[int]) -> dict[int, dict[str, int]]:
-    """Results stored per study and outcome: ``{study_id: {status: count}}``."""
-    if not study_ids:
-        return {}
-    out: dict[int, dict[str, int]] = {i: {} for i in study_ids}
-    rows = session.execute(
-        select(ResultRow.study_id, ResultRow.status, func.count())
-        .where(ResultRow.study_id.in_(list(study_ids)))
-        .group_by(ResultRow.study_id, ResultRow.status)
-    )
-    for sid, st, n in rows:
-        out[sid][st] = int(n)
-    return out
-
-
-def _elapsed(study: Study) -> float | None:
-    if study.started_at is None:
-        return None
-    end = study.finished_at or utcnow()
-    start = study.started_at
-    if start.tzinfo is None and end.tzinfo is not None:
-        end = end.replace(tzinfo=None)
-    elif start.tzinfo is not None and end.tzinfo is None:
-        start = start.replace(tzinfo=None)
-    return max(0.0, (end - start).total_seconds())
-
-
-def summary(study: Study, counts: dict[str, int]) -> schemas.StudySummary:
-    """The summary of ``study`` given its result counts by outcome."""
-    done = sum(counts.values())
-    return schemas.StudySummary(
-        id=study.id,
-        name=study.name,
-        status=study.status,
-        n_cases=study.n_cases,
-        n_done=done,
-        progress=(done / study.n_cases) if study.n_cases else 1.0,
-        executor=study.executor,
-        created_at=study.created_at,
-        started_at=study.started_at,
-        finished_at=study.finished_at,
-        elapsed_s=_elapsed(study),
-    )
 
 
 def axes(definition: dict[str, Any]) -> schemas.Axes:
@@ -83,43 +30,6 @@ def axes(definition: dict[str, Any]) -> schemas.Axes:
     )
 
 
-def detail(study: Study, counts: dict[str, int]) -> schemas.StudyDetail:
-    """Everything about ``study`` (no results)."""
-    base = summary(study, counts).model_dump()
-    full = {"pending": max(0, study.n_cases - base["n_done"])}
-    for k in OUTCOMES:
-        full[k] = counts.get(k, 0)
-    for k, v in counts.items():
-        full.setdefault(k, v)
-    return schemas.StudyDetail(
-        **base,
-        counts=full,
-        n_batches=study.n_batches,
-        est_compute_s=study.est_compute_s,
-        error=study.error,
-        railquake_version=study.railquake_version,
-        definition_hash=study.definition_hash,
-        definition=study.definition,
-        axes=axes(study.definition),
-    )
-
-
-def owned_studies(
-    session: Session, owner: str, limit: int, offset: int, status: str | None = None
-) -> tuple[list[Study], int]:
-    """A page of ``owner``'s studies (newest first) and their total."""
-    where = [Study.owner == owner]
-    if status:
-        where.append(Study.status == status)
-    total = session.scalar(select(func.count()).select_from(Study).where(*where)) or 0
-    rows = list(
-        session.scalars(
-            select(Study).where(*where).order_by(Study.id.desc()).limit(limit).offset(offset)
-        )
-    )
-    return rows, int(total)
-
-
 def _mm(x: float | None) -> float | None:
     return None if x is None else x * 1e3
 
@@ -134,41 +44,43 @@ def _finite(x: Any) -> Any:
     return x
 
 
-def case_out(case: Any, result: Any | None, with_summary: bool = False) -> schemas.CaseOut:
-    """A case row (and its result row, if any) in edge units (mm, gal, kN)."""
+def case_out(info: Any, with_summary: bool = False) -> schemas.CaseOut:
+    """A :class:`service.queries.CaseInfo` in edge units (mm, gal, kN)."""
     from solver.units import GAL
 
     data: dict[str, Any] = {
-        "id": case.id,
-        "model": case.model,
-        "T_eq": case.T_eq,
-        "w_s": case.w_s,
-        "wave": case.wave,
-        "amplitude_gal": case.amplitude_gal,
-        "period_s": case.period_s,
+        "id": info.id,
+        "idx": info.idx,
+        "model": info.model,
+        "T_eq": info.T_eq,
+        "w_s": info.w_s,
+        "wave": info.wave,
+        "amplitude_gal": info.amplitude_gal,
+        "period_s": info.period_s,
         "status": "pending",
     }
-    if result is not None:
-        acc = result.max_abs_acc_m_s2
+    r = info.result
+    if r is not None:
+        acc = r.get("max_abs_acc_m_s2")
         data.update(
-            status=result.status,
-            max_disp_mm=_mm(result.max_disp_m),
-            residual_disp_mm=_mm(result.residual_disp_m),
+            status=r.get("status") or "ok",
+            max_disp_mm=_mm(r.get("max_disp_m")),
+            residual_disp_mm=_mm(r.get("residual_disp_m")),
             max_abs_acc_gal=None if acc is None else acc / GAL,
-            max_force_kN=_kn(result.max_force_N),
-            max_flange_force_kN=_kn(result.max_flange_force_N),
-            max_creep_force_kN=_kn(result.max_creep_force_N),
-            min_wheel_load_ratio=result.min_wheel_load_ratio,
-            wheel_unloaded=result.wheel_unloaded,
-            n_steps=result.n_steps,
-            dt_s=result.dt,
-            compute_s=result.compute_s,
+            max_force_kN=_kn(r.get("max_force_N")),
+            max_flange_force_kN=_kn(r.get("max_flange_force_N")),
+            max_creep_force_kN=_kn(r.get("max_creep_force_N")),
+            min_wheel_load_ratio=r.get("min_wheel_load_ratio"),
+            wheel_unloaded=r.get("wheel_unloaded"),
+            n_steps=r.get("n_steps"),
+            dt_s=r.get("dt"),
+            compute_s=r.get("compute_s"),
         )
     data = {k: _finite(v) for k, v in data.items()}
     if with_summary:
         summ = None
-        if result is not None:
-            summ = {k: _finite(v) for k, v in (result.summary or {}).items()}
+        if info.summary is not None:
+            summ = {k: _finite(v) for k, v in info.summary.items()}
         return schemas.CaseDetail(**data, summary=summ)
     return schemas.CaseOut(**data)
 
@@ -199,7 +111,9 @@ def history_answer(case: Any, result: Any, max_points: int) -> schemas.HistoryAn
             continue  # per-wheel matrices and the like: not a single time history
         unit, factor = "SI", 1.0
         low = name.lower()
-        for key, u, f in _HISTORY_UNITS:
+        if "ratio" in low:
+            unit = "-"
+        for key, u, f in () if unit == "-" else _HISTORY_UNITS:
             if key in low:
                 unit, factor = u, f
                 break
@@ -217,3 +131,14 @@ def history_answer(case: Any, result: Any, max_points: int) -> schemas.HistoryAn
         t_s=t[::step].tolist(),
         series=series,
     )
+
+
+def study_summary(info: Any) -> schemas.StudySummary:
+    """A :class:`service.queries.StudyInfo` as a list item."""
+    return schemas.StudySummary.model_validate(info.to_dict())
+
+
+def study_detail(info: Any) -> schemas.StudyDetail:
+    """A :class:`service.queries.StudyInfo` (with its definition) plus the study's axes."""
+    data = info.to_dict()
+    return schemas.StudyDetail.model_validate({**data, "axes": axes(data["definition"])})

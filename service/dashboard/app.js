@@ -120,7 +120,7 @@ async function loadStudies() {
       el("td", {}, [el("a", { href: "#study-" + s.id, class: "study-link", text: s.name })]),
       el("td", { class: "status " + s.status, text: s.status }),
       el("td", {}, [progressBar(s.progress, s.status)]),
-      el("td", { text: `${s.n_done} / ${s.n_cases}` }),
+      el("td", { text: `${s.n_results} / ${s.n_cases}` }),
       el("td", { text: new Date(s.created_at).toLocaleString() }),
     ]);
     row.addEventListener("click", (ev) => {
@@ -170,15 +170,17 @@ function summarise(s) {
   const box = $("study-summary");
   box.innerHTML = "";
   box.appendChild(progressBar(s.progress, s.status));
-  const counts = Object.entries(s.counts || {})
-    .map(([k, v]) => `${k}: ${v}`)
+  const counts = Object.entries(s.outcomes || {})
+    .map(([model, c]) => model + ": " + Object.entries(c)
+      .filter(([k]) => k !== "total")
+      .map(([k, v]) => `${k} ${v}`).join(", "))
     .join(" · ");
   const times = [];
   if (s.started_at) times.push("started " + new Date(s.started_at).toLocaleString());
   if (s.finished_at) times.push("finished " + new Date(s.finished_at).toLocaleString());
   if (s.elapsed_s !== null && s.elapsed_s !== undefined) times.push(`${fmt(s.elapsed_s)} s`);
   box.appendChild(el("p", { id: "study-status", class: "status " + s.status,
-    text: `${s.status} — ${s.n_done} of ${s.n_cases} cases stored` }));
+    text: `${s.status} — ${s.n_results} of ${s.n_cases} cases stored` }));
   if (counts) box.appendChild(el("p", { class: "muted", text: counts }));
   if (times.length) box.appendChild(el("p", { class: "muted", text: times.join(", ") }));
 }
@@ -251,13 +253,13 @@ async function drawCorrelation(s) {
     box.appendChild(div);
     Plotly.newPlot(div, [{
       type: "heatmap",
-      x: data.w_s.map(String),
-      y: data.T_eq.map(String),
-      z: g.values,
+      x: g.w_s.map(String),
+      y: g.T_eq.map(String),
+      z: g.r,
       zmin: -1, zmax: 1,
       colorscale: "RdBu",
       reversescale: true,
-      text: g.values.map((row) => row.map((v) => (v === null ? "n/a" : v.toFixed(2)))),
+      text: g.r.map((row) => row.map((v) => (v === null ? "n/a" : v.toFixed(2)))),
       texttemplate: "%{text}",
       hovertemplate: "T_eq %{y} s, w_s %{x} kN/m: r = %{z:.3f}<extra></extra>",
       colorbar: { title: { text: "r" } },
@@ -290,9 +292,9 @@ async function drawRatios(s) {
     notice(box, "No ratios yet for " + motion + ".");
     return;
   }
-  const traces = data.T_eq.map((teq, i) => ({
+  const traces = g.T_eq.map((teq, i) => ({
     type: "scatter", mode: "lines+markers", name: `T_eq ${teq} s`,
-    x: data.w_s, y: g.values[i],
+    x: g.w_s, y: g.ratio[i],
   }));
   Plotly.newPlot(box, traces, {
     title: { text: `${motion}: simplified / detailed` },
@@ -386,8 +388,11 @@ async function drawHistory(c) {
   const names = Object.keys(data.series);
   // One subplot per unit: displacements together, accelerations together, forces together.
   const units = [...new Set(names.map((n) => data.series[n].unit))];
+  // Velocities and per-wheel series start hidden (click the legend to show them).
+  const hidden = (n) => n === "vel" || /_\d+$/.test(n);
   const traces = names.map((n) => ({
     type: "scatter", mode: "lines", name: n, x: data.t_s, y: data.series[n].values,
+    visible: hidden(n) ? "legendonly" : true,
     yaxis: "y" + (units.indexOf(data.series[n].unit) + 1 === 1 ? "" : units.indexOf(data.series[n].unit) + 1),
   }));
   const layout = {
