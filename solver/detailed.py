@@ -84,6 +84,8 @@ HIST_NAMES = (
     "creep_force_lateral",
     "rail_lateral_force",
     "min_wheel_load_ratio",
+    "lateral_stopper_force",
+    "vertical_stopper_force",
 ) + tuple(f"wheel_load_ratio_{i}" for i in range(8))
 NHIST = len(HIST_NAMES)
 
@@ -229,6 +231,15 @@ def assemble(
             spring(_rel(_point_row(0, 3, pc, 1), _point_row(t0, 3, pt, 1)), v.air_spring_ky)
             spring(_rel(_point_row(0, 3, pc, 0), _point_row(t0, 3, pt, 0)), v.air_spring_kx)
             B[:, ct.E_VSTOP + 2 * j + side] = vz
+        if v.yaw_damper_c > 0.0:
+            for sg in (1.0, -1.0):
+                ry = sg * v.yaw_damper_half_spacing
+                pc = (xt[j], ry, ha - hc)
+                pt = (0.0, ry, ha - ht)
+                spring(
+                    _rel(_point_row(0, 3, pc, 0), _point_row(t0, 3, pt, 0)),
+                    c=v.yaw_damper_c,
+                )
         hd = v.lateral_damper_height
         spring(
             _rel(
@@ -685,10 +696,16 @@ def _record(hist, i, t, q, v, acc, agi, s, aux, Q0):
     qm = 1e300
     for w in range(8):
         x = aux[ct.A_Q + w] / Q0
-        hist[15 + w, i] = x
+        hist[17 + w, i] = x
         if x < qm:
             qm = x
     hist[14, i] = qm
+    hist[15, i] = s[ct.E_LSTOP]
+    vs = 0.0
+    for j in range(4):
+        if abs(s[ct.E_VSTOP + j]) > abs(vs):
+            vs = s[ct.E_VSTOP + j]
+    hist[16, i] = vs
 
 
 # ------------------------------------------------------------------------------ drivers

@@ -27,6 +27,9 @@ def _f(default: float, unit: str, source: str, doc: str) -> Any:
     return field(default=default, metadata={"unit": unit, "source": source, "doc": doc})
 
 
+_MAY_BE_ZERO = frozenset({"yaw_damper_c"})
+
+
 @dataclass(frozen=True)
 class Vehicle:
     """One car: carbody, two truck frames, four wheelsets (31 DOF) and the wheel-rail contact.
@@ -82,6 +85,17 @@ class Vehicle:
     air_spring_kx: float = _f(150e3, "N/m", "est", "air spring longitudinal stiffness, per side")
     air_spring_cz: float = _f(50e3, "N s/m", "paper", "air spring vertical damping, per side")
     lateral_damper_c: float = _f(40e3, "N s/m", "paper", "lateral damper, one per truck")
+    yaw_damper_c: float = _f(
+        1.0e6,
+        "N s/m",
+        "est",
+        "yaw (anti-hunting) damper, longitudinal, per side of a truck (0 = none); not in the"
+        " paper, added for the stability of the kinematic (hunting) modes, see"
+        " docs/detailed-model.md",
+    )
+    yaw_damper_half_spacing: float = _f(
+        1.3, "m", "est", "lateral half spacing of the two yaw dampers of a truck"
+    )
     lateral_stopper_gap: float = _f(
         0.025, "m", "paper", "lateral stopper gap (paper: 20-30 mm), one stopper per truck"
     )
@@ -130,9 +144,11 @@ class Vehicle:
             object.__setattr__(self, f.name, v)
             if not math.isfinite(v):
                 raise ValueError(f"{f.name}: {v!r}; must be finite ({f.metadata['unit']})")
-            if v <= 0.0:
+            if v < 0.0 or (v == 0.0 and f.name not in _MAY_BE_ZERO):
                 raise ValueError(
                     f"{f.name}: {v!r} {f.metadata['unit']}; must be > 0 ({f.metadata['doc']})"
+                    if f.name not in _MAY_BE_ZERO
+                    else f"{f.name}: {v!r} {f.metadata['unit']}; must be >= 0"
                 )
         lim = self.derail_limit
         for name in ("flange_gap", "lateral_stopper_gap"):
