@@ -1,0 +1,275 @@
+"""Property tests (hypothesis) of the hysteresis rules and the energy balance of a dynamic run.
+
+Displacement paths are random sequences of turning points (in units of the yield
+displacement d_y) driven quasi-statically through :func:`solver.hysteresis.drive`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, example, given, settings
+from hypothesis import strategies as st
+
+from solver import Motion, Structure, run_simplified
+from solver import hysteresis as hy
+
+SETTINGS = settings(
+    max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow], database=None
+)
+#: sub-step of the refined paths, in units of d_y
+H = 0.01
+
+#: turning points in units of d_y: small (around yield) and large (well into K2 and K3)
+turning_points = st.lists(
+    st.one_of(st.floats(min_value=-1.5, max_value=1.5), st.floats(min_value=-8.0, max_value=8.0)),
+    min_size=1,
+    max_size=12,
+)
+params = st.tuples(
+    st.floats(min_value=0.1, max_value=1.0),  # k_hy
+    st.floats(min_value=1.0, max_value=2.0),  # k_hmax / k_hy
+)
+
+
+def _params(kind: str, k_hy: float, ratio: float) -> np.ndarray:
+    return Structure(
+        0.8, 150.0, k_hy=k_hy, k_hmax=k_hy * ratio, hysteresis=kind
+    ).hysteresis_params()
+
+
+def _refine(points: list[float], d_y: float, start: float = 0.0) -> np.ndarray:
+    """Piecewise-linear path start -> points (units of d_y) with sub-steps <= H d_y, in m."""
+    pts = [start] + list(points)
+    out = [np.array([start])]
+    for a, b in zip(pts[:-1], pts[1:], strict=True):
+        n = max(1, int(np.ceil(abs(b - a) / H)))
+        out.append(np.linspace(a, b, n + 1)[1:])
+    return np.concatenate(out) * d_y
+
+
+def _drive(P: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    f = np.empty(d.size)
+    k = np.empty(d.size)
+    hy.drive(P, np.ascontiguousarray(d), f, k)
+    return f, k
+
+
+def _skeleton(P: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """Skeleton force (N), odd in d (m)."""
+    return np.array([np.sign(x) * hy.skeleton(P, abs(x))[0] for x in d])
+
+
+@SETTINGS
+@given(points=turning_points, p=params)
+def test_standard_force_inside_skeleton_envelope(points, p):
+    """The skeleton envelope of the standard rule, precisely.
+
+    Let D+_i = max(d_y, max_{j<i} d_j) and D-_i = max(d_y, max_{j<i} -d_j) be the peak
+    displacements reached on each side before point i (a virgin side's "peak" is its yield
+    point), and F the skeleton. Then
+      (a) beyond the previous peak on a side (d_i > D+_i, or -d_i > D-_i) the force is on the
+          skeleton: f_i = F(d_i);
+      (b) otherwise the force never exceeds the peak force reached on its side:
+          -F(D-_i) <= f_i <= F(D+_i).
+    """
+    P = _params("standard", *p)
+    dy = P[hy.P_DY]
+    d = _refine(points, dy)
+    f, _ = _drive(P, d)
+    fy = P[hy.P_FY]
+    tol = 1e-9 * fy
+    prev = np.concatenate([[0.0], d[:-1]])
+    d_pos = np.maximum(dy, np.maximum.accumulate(prev))
+    d_neg = np.maximum(dy, np.maximum.accumulate(-prev))
+    skel = _skeleton(P, d)
+    beyond = (d > d_pos) | (-d > d_neg)
+    np.testing.assert_allclose(f[beyond], skel[beyond], rtol=1e-9, atol=tol)
+    inside = ~beyond
+    f_pos = _skeleton(P, d_pos)
+    f_neg = _skeleton(P, d_neg)
+    assert np.all(f[inside] <= f_pos[inside] + tol)
+    assert np.all(f[inside] >= -f_neg[inside] - tol)
+
+
+@SETTINGS
+@given(points=turning_points, p=params)
+def test_bilinear_and_linear_envelopes(points, p):
+    """bilinear: |f - K2 d| <= P_y (1 - K2/K1) (the two bounding lines), slope K1 inside;
+    linear: f = K1 d exactly."""
+    P = _params("bilinear", *p)
+    K1, K2, fy = P[hy.P_K1], P[hy.P_K2], P[hy.P_FY]
+    d = _refine(points, P[hy.P_DY])
+    f, k = _drive(P, d)
+    shift = fy * (1 - K2 / K1)
+    assert np.all(np.abs(f - K2 * d) <= shift * (1 + 1e-12))
+    on_line = np.abs(np.abs(f - K2 * d) - shift) <= 1e-9 * fy
+    assert np.all(k[~on_line] == K1)
+    P = _params("linear", *p)
+    f, k = _drive(P, d)
+    np.testing.assert_allclose(f, K1 * d, rtol=1e-12, atol=1e-12 * fy)
+    assert np.all(k == K1)
+
+
+@SETTINGS
+@given(points=turning_points, p=params, frac=st.floats(min_value=0.01, max_value=0.9))
+def test_standard_unloading_stiffness(points, p, frac):
+    """From any state with force f != 0, a step towards zero force follows
+    K_u = K1 (d_max / d_y)^-0.4, d_max the largest displacement reached on the side of f
+    (K_u = K1 while that side has not yielded). Checked as secant and tangent."""
+    P = _params("standard", *p)
+    K1, dy, fy = P[hy.P_K1], P[hy.P_DY], P[hy.P_FY]
+    d = _refine(points, dy)
+    f, _ = _drive(P, d)
+    if abs(f[-1]) < 1e-3 * fy:
+        return
+    side = np.sign(f[-1])
+    d_max = max(dy, float(np.max(side * d)))
+    k_u = K1 * (d_max / dy) ** -0.4
+    step = frac * abs(f[-1]) / k_u  # stays on the same side of zero force
+    d2 = np.append(d, d[-1] - side * step)
+    f2, k2 = _drive(P, d2)
+    assert (f2[-2] - f2[-1]) / (side * step) == pytest.approx(k_u, rel=1e-7)
+    assert k2[-1] == pytest.approx(k_u, rel=1e-12)
+
+
+@SETTINGS
+@given(points=turning_points, p=params)
+def test_bilinear_unloading_stiffness_is_K1(points, p):
+    P = _params("bilinear", *p)
+    d = _refine(points, P[hy.P_DY])
+    f, _ = _drive(P, d)
+    if abs(f[-1]) < 1e-3 * P[hy.P_FY]:
+        return
+    side = np.sign(f[-1])
+    step = 0.5 * abs(f[-1]) / P[hy.P_K1]
+    f2, k2 = _drive(P, np.append(d, d[-1] - side * step))
+    assert (f2[-2] - f2[-1]) / (side * step) == pytest.approx(P[hy.P_K1], rel=1e-7)
+    assert k2[-1] == P[hy.P_K1]
+
+
+@SETTINGS
+@example(kind="standard", history=[0.0], loop=[0.5], p=(0.5, 1.2))
+@example(kind="standard", history=[4.0, -0.5], loop=[2.0, -3.0, 1.0], p=(0.5, 1.2))
+@example(kind="bilinear", history=[0.0], loop=[3.0, -3.0], p=(0.5, 1.0))
+@given(
+    kind=st.sampled_from(["standard", "bilinear", "linear"]),
+    history=turning_points,
+    loop=st.lists(st.floats(min_value=-8.0, max_value=8.0), min_size=1, max_size=2),
+    p=params,
+)
+def test_closed_loop_never_creates_energy(kind, history, loop, p):
+    """After any prior history ending at d0, a displacement path leaving d0, turning at most
+    twice (d0 -> a -> b -> d0) and returning to it absorbs work: W = closed integral of
+    f dd >= -tol. (With three or more turns the standard rule can create a little energy:
+    see test_standard_nested_loop_limitation.)
+
+    W is integrated with the trapezoidal rule on sub-steps h = H d_y. The rules are piecewise
+    linear in d, so the quadrature is exact except on sub-steps containing a kink, where the
+    error is at most K1 h^2 / 8; tol allows 8 kinks per monotonic leg.
+    """
+    P = _params(kind, *p)
+    K1, dy = P[hy.P_K1], P[hy.P_DY]
+    pre = _refine(history, dy)
+    d0 = history[-1]
+    ring = _refine(loop + [d0], dy, start=d0)[1:]
+    d = np.concatenate([pre, ring])
+    f, _ = _drive(P, d)
+    n0 = pre.size - 1
+    dd = np.diff(d[n0:])
+    work = float(np.sum(0.5 * (f[n0:-1] + f[n0 + 1 :]) * dd))
+    h = H * dy
+    tol = 8 * (len(loop) + 1) * K1 * h * h / 8 + 1e-9 * P[hy.P_FY] * dy
+    assert work >= -tol, (work, tol)
+
+
+def _loop_work(kind: str, history: list[float], loop: list[float]) -> float:
+    """Work (units of P_y d_y) of the closed path history[-1] -> loop -> history[-1]."""
+    P = _params(kind, 0.5, 1.2)
+    dy = P[hy.P_DY]
+    pre = _refine(history, dy)
+    d = np.concatenate([pre, _refine(loop + [history[-1]], dy, start=history[-1])[1:]])
+    f, _ = _drive(P, d)
+    n0 = pre.size - 1
+    work = np.sum(0.5 * (f[n0:-1] + f[n0 + 1 :]) * np.diff(d[n0:]))
+    return float(work / (P[hy.P_FY] * dy))
+
+
+@pytest.mark.xfail(strict=True, reason="known limitation: one unloading point per side")
+def test_standard_nested_loop_limitation():
+    """KNOWN LIMITATION of the standard rule (rule 4 remembers one unloading point per side).
+
+    Yield to -4 d_y, reload to U = +0.6 d_y, then 0 -> 0.2 -> -0.3 -> 0.6 d_y: the reversal at
+    0.2 d_y replaces U as the last unloading point, so the final reload aims at the peak from
+    0.2 d_y and passes below U. The loop creates about 0.022 P_y d_y. Removing this needs a
+    memory of nested unloading points (a larger state array), which the fixed state layout
+    does not allow. This test pins the behaviour: it fails (XPASS) once the rule is fixed.
+    """
+    assert _loop_work("standard", [-4.0, 0.6], [0.0, 0.2, -0.3]) >= -1e-6
+
+
+def test_nested_loop_counterexample_size():
+    """The counterexample above, measured: energy created is small, and the same loop without
+    the nested turn (0 -> 0.6) dissipates."""
+    created = _loop_work("standard", [-4.0, 0.6], [0.0, 0.2, -0.3])
+    assert -0.03 < created < -0.01
+    assert _loop_work("standard", [-4.0, 0.6], [0.0, -0.3]) >= -1e-9
+
+
+@settings(max_examples=15, deadline=None, database=None)
+@given(
+    kind=st.sampled_from(["standard", "bilinear", "linear"]),
+    T=st.floats(min_value=0.2, max_value=2.0),
+    period=st.floats(min_value=0.2, max_value=3.0),
+    amp=st.floats(min_value=50.0, max_value=1500.0),
+    damping=st.floats(min_value=0.0, max_value=0.1),
+)
+def test_energy_balance_of_a_run(kind, T, period, amp, damping):
+    """input = kinetic + damped + hysteretic within 1 % of the input (Result.energy), and each
+    term agrees within 1 % of the input with an independent time quadrature of the recorded
+    history: E_in = -int M ag v dt, E_d = int c v^2 dt, E_h = int f v dt, E_k = M v_end^2 / 2.
+    """
+    s = Structure(T_eq=T, w_s=120.0, hysteresis=kind, damping=damping)
+    m = Motion.sine(period, amp, cycles=6)
+    res = run_simplified(s, m, record=True)
+    assert res.status == "ok"
+    e = res.energy
+    assert e["input"] > 0
+    assert abs(e["input"] - e["kinetic"] - e["damping"] - e["hysteretic"]) <= 0.01 * e["input"]
+    assert e["error"] <= 0.01
+    h = res.history
+    ag = m.resampled(res.dt)[: h["t"].size]
+    v = h["vel"]
+
+    def integral(y):
+        return float(np.sum(0.5 * (y[1:] + y[:-1])) * res.dt)
+
+    e_in = integral(-s.M * ag * v)
+    e_d = integral(s.c * v * v)
+    e_h = integral(h["force"] * v)
+    e_k = 0.5 * s.M * v[-1] ** 2
+    tol = 0.01 * e["input"]
+    assert abs(e_in - e_k - e_d - e_h) <= tol
+    assert e["input"] == pytest.approx(e_in, abs=tol)
+    assert e["damping"] == pytest.approx(e_d, abs=tol)
+    assert e["hysteretic"] == pytest.approx(e_h, abs=tol)
+    assert e["kinetic"] == pytest.approx(e_k, abs=tol)
+    assert e["hysteretic"] >= -1e-9 * e["input"]  # stored + dissipated, never negative
+
+
+def test_drive_matches_trial_commit():
+    """drive() is trial/commit point by point; trial does not touch the committed state."""
+    P = _params("standard", 0.5, 1.2)
+    d = _refine([3.0, -2.0, 1.0, -5.0], P[hy.P_DY])
+    f, k = _drive(P, d)
+    S = np.empty(hy.NSTATE)
+    T = np.empty(hy.NSTATE)
+    hy.init_state(P, S)
+    for i in range(d.size):
+        before = S.copy()
+        fi, ki = hy.trial(P, S, T, d[i] + 0.3 * P[hy.P_DY])  # a rejected trial
+        np.testing.assert_array_equal(S, before)
+        fi, ki = hy.trial(P, S, T, d[i])
+        hy.commit(S, T)
+        assert fi == f[i] and ki == k[i]
+    assert S[hy.S_D] == d[-1] and S[hy.S_F] == f[-1]
