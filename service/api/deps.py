@@ -16,6 +16,7 @@ from sqlalchemy import Engine
 from sqlalchemy.orm import Session
 
 from service.api import auth
+from service.api.cache import ResultCache
 from service.settings import Settings
 
 bearer_scheme = HTTPBearer(
@@ -49,6 +50,14 @@ def get_session(request: Request) -> Iterator[Session]:
 
 
 SessionDep = Annotated[Session, Depends(get_session)]
+
+
+def get_result_cache(request: Request) -> ResultCache:
+    """The application's cache of result-query answers (:mod:`service.api.cache`)."""
+    return request.app.state.result_cache
+
+
+CacheDep = Annotated[ResultCache, Depends(get_result_cache)]
 SettingsDep = Annotated[Settings, Depends(get_app_settings)]
 
 

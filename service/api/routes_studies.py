@@ -20,7 +20,8 @@ from pydantic import ValidationError
 
 from service import queries
 from service.api import schemas, views
-from service.api.deps import CurrentOwner, SessionDep, SettingsDep
+from service.api.cache import results_state
+from service.api.deps import CacheDep, CurrentOwner, SessionDep, SettingsDep
 from service.study_schema import StudyDefinition
 
 router = APIRouter(prefix="/studies", tags=["studies"])
@@ -185,6 +186,7 @@ Finite = Annotated[float, Query(gt=0, le=1e6, allow_inf_nan=False)]
 def get_spectra(
     owner: CurrentOwner,
     session: SessionDep,
+    cache: CacheDep,
     study_id: int,
     model: Model | None = None,
     T_eq: Annotated[float | None, Finite] = None,
@@ -193,8 +195,13 @@ def get_spectra(
 ) -> schemas.SpectraAnswer:
     """Displacement response spectra (peak mm over the sine periods), filtered by model, T_eq
     (s), w_s (kN/m) and amplitude (gal) (the paper's Fig. 6a)."""
-    series = queries.spectra(session, owner, study_id, model, T_eq, w_s, amplitude)
-    return schemas.SpectraAnswer(series=[s.to_dict() for s in series])  # type: ignore[misc]
+
+    def compute() -> schemas.SpectraAnswer:
+        series = queries.spectra(session, owner, study_id, model, T_eq, w_s, amplitude)
+        return schemas.SpectraAnswer(series=[s.to_dict() for s in series])  # type: ignore[misc]
+
+    key = (*results_state(session, owner, study_id), "spectra", model, T_eq, w_s, amplitude)
+    return cache.get_or_compute(key, compute)
 
 
 @router.get(
@@ -203,19 +210,26 @@ def get_spectra(
 def get_correlation(
     owner: CurrentOwner,
     session: SessionDep,
+    cache: CacheDep,
     study_id: int,
     amplitude: Annotated[float | None, Finite] = None,
 ) -> schemas.CorrelationAnswer:
     """Correlation of the detailed and simplified spectra on the T_eq × w_s grid, one grid per
     sine amplitude or only ``amplitude`` (gal) (the paper's Fig. 6b). Empty without both models."""
-    grids = queries.correlation_grid(session, owner, study_id, amplitude)
-    return schemas.CorrelationAnswer(grids=[g.to_dict() for g in grids])  # type: ignore[misc]
+
+    def compute() -> schemas.CorrelationAnswer:
+        grids = queries.correlation_grid(session, owner, study_id, amplitude)
+        return schemas.CorrelationAnswer(grids=[g.to_dict() for g in grids])  # type: ignore[misc]
+
+    key = (*results_state(session, owner, study_id), "correlation", amplitude)
+    return cache.get_or_compute(key, compute)
 
 
 @router.get("/{study_id}/ratios", response_model=schemas.RatioAnswer, responses=ERRORS_404)
 def get_ratios(
     owner: CurrentOwner,
     session: SessionDep,
+    cache: CacheDep,
     study_id: int,
     motion: Annotated[
         str | None,
@@ -224,8 +238,13 @@ def get_ratios(
 ) -> schemas.RatioAnswer:
     """Displacement ratio simplified / detailed on the T_eq × w_s grid, one grid per design
     motion or record, or only ``motion`` (the paper's Fig. 8)."""
-    grids = queries.ratio_grid(session, owner, study_id, motion)
-    return schemas.RatioAnswer(grids=[g.to_dict() for g in grids])  # type: ignore[misc]
+
+    def compute() -> schemas.RatioAnswer:
+        grids = queries.ratio_grid(session, owner, study_id, motion)
+        return schemas.RatioAnswer(grids=[g.to_dict() for g in grids])  # type: ignore[misc]
+
+    key = (*results_state(session, owner, study_id), "ratios", motion)
+    return cache.get_or_compute(key, compute)
 
 
 @router.get("/{study_id}/cases", response_model=schemas.CasePage, responses=ERRORS_404)
