@@ -418,6 +418,7 @@ def detailed_kernel(
     tol,
     max_iter,
     derail_limit,
+    lift_limit,
     stop_on_unload,
     rec,
     hist,
@@ -642,6 +643,13 @@ def detailed_kernel(
         if elat > derail_limit:
             status = DERAILED
             break
+        lifted = False
+        for i in range(8):
+            if e[i] > lift_limit:
+                lifted = True
+        if lifted:
+            status = DERAILED
+            break
         if stop_on_unload and status == UNLOADED:
             break
     out[O_STATUS] = status
@@ -832,6 +840,7 @@ def simulate(
         tol,
         max_iter,
         m.vehicle.derail_limit,
+        math.inf if m.keep_on_track else m.vehicle.lift_limit,
         stop_on_unload,
         record,
         hist,
@@ -910,7 +919,8 @@ def run_detailed(
     The run starts from the static equilibrium under gravity. Returns a
     :class:`~solver.result.DetailedResult` (SI units); ``status`` is ``"ok"``,
     ``"wheel_unloaded"`` (a wheel load reached zero; the run went on), ``"derailed"`` (lateral
-    wheel-rail displacement beyond ``vehicle.derail_limit``; stopped there) or ``"diverged"``.
+    wheel-rail displacement beyond ``vehicle.derail_limit``, or a wheel lifted above
+    ``vehicle.lift_limit`` — the car overturns; stopped there, peaks kept) or ``"diverged"``.
     """
     if not isinstance(structure, Structure):
         raise ValueError("structure: expected a solver.Structure")

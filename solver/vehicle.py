@@ -58,7 +58,7 @@ class Vehicle:
         1.23, "m", "est", "lateral half spacing of the two air springs of a truck"
     )
     carbody_cg_height: float = _f(
-        1.35, "m", "est", "carbody centre of gravity above rail (calibrated within 1.25-1.45)"
+        1.40, "m", "est", "carbody centre of gravity above rail (calibrated within 1.25-1.45)"
     )
     air_spring_height: float = _f(
         1.05, "m", "est", "air spring (bolster level) above rail; lateral spring acts here"
@@ -97,7 +97,7 @@ class Vehicle:
         1.3, "m", "est", "lateral half spacing of the two yaw dampers of a truck"
     )
     lateral_stopper_gap: float = _f(
-        0.025, "m", "paper", "lateral stopper gap (paper: 20-30 mm), one stopper per truck"
+        0.020, "m", "paper", "lateral stopper gap (paper: 20-30 mm; calibrated), one per truck"
     )
     lateral_stopper_k: float = _f(5e6, "N/m", "est", "lateral stopper stiffness after contact")
     vertical_stopper_gap: float = _f(
@@ -126,12 +126,18 @@ class Vehicle:
     kalker_f22: float = _f(9e6, "N", "est", "lateral Kalker coefficient per wheel at Q0")
     flange_gap: float = _f(0.005, "m", "paper", "lateral wheel-rail gap before flange contact")
     rail_tilt_k: float = _f(
-        2e7, "N/m", "est", "rail tilting spring per wheel-rail contact (sensitivity 1e7-5e7)"
+        5e7, "N/m", "est", "rail tilting spring per wheel-rail contact (range 1e7-5e7; calibrated)"
     )
     flange_angle_deg: float = _f(65.0, "deg", "est", "flange contact angle")
     conicity: float = _f(1.0 / 40.0, "-", "source", "tread conicity (rolling radius gradient)")
     derail_limit: float = _f(
         0.070, "m", "source", "derailment limit: relative lateral wheel-rail displacement"
+    )
+    lift_limit: float = _f(
+        0.030,
+        "m",
+        "est",
+        "flange height: a wheel lifted higher above the rail is derailed (overturning)",
     )
 
     # ------------------------------------------------------------------ validation
