@@ -5,16 +5,23 @@ Public API: :class:`Structure`, :class:`Motion`, :class:`Result`, :func:`run_sim
 """
 
 from solver import metrics, spectrum
+from solver.detailed import run_detailed
 from solver.motion import Motion, sine_suite
 from solver.result import Result
 from solver.simplified import run_simplified
+from solver.static_analysis import cyclic, pushover
 from solver.structure import Structure
+from solver.vehicle import Vehicle
 
 __all__ = [
     "Motion",
     "Result",
     "Structure",
+    "Vehicle",
+    "cyclic",
     "metrics",
+    "pushover",
+    "run_detailed",
     "run_simplified",
     "sine_suite",
     "spectrum",
