@@ -1,40 +1,75 @@
 """`make demo`: a real reduced study on this machine, with no servers.
 
-Until the study pipeline lands this runs the simplified model over the paper's sine suite for a
-few (T_eq, w_s) and prints the displacement response spectra as a table (mm).
+Runs ``examples/quick.toml`` (light and heavy decks, both train models, sines and one design
+motion) in the local process pool on a fresh SQLite database in ``$RAILQUAKE_DATA_DIR/demo``
+(default: the user data directory), prints its tables (spectra, correlation, ratios) and writes
+its figures (paper Figs. 6 and 8) next to the database, then says where they are.
 """
 
 from __future__ import annotations
 
+import os
+import sys
 import time
+from pathlib import Path
 
-import numpy as np
 from rich.console import Console
-from rich.table import Table
 
-import solver
+EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "quick.toml"
 
 
-def main() -> None:
-    """Run the demo and print its tables."""
+def main(workers: int | None = None) -> int:
+    """Run the demo; return the exit status."""
+    from service import db, execution, queries, tables
+    from service.report import make_report
+    from service.settings import get_settings, reset_settings
+    from service.study_schema import load_definition
+
     console = Console()
-    periods = np.geomspace(0.2, 8.0, 12)
-    structures = [solver.Structure(T, w) for T in (0.5, 1.0) for w in (18.0, 350.0)]
-    t0 = time.perf_counter()
-    for amp in (50.0, 200.0, 1000.0):
-        motions = solver.sine_suite(periods, amplitudes_gal=(amp,))
-        table = Table(title=f"Simplified model: peak structure displacement (mm), sine {amp:g} gal")
-        table.add_column("T_in (s)", justify="right")
-        for s in structures:
-            table.add_column(f"T_eq {s.T_eq:g} s\nw_s {s.w_s:g} kN/m", justify="right")
-        spectra = [solver.metrics.response_spectrum(s, motions) for s in structures]
-        for i, p in enumerate(periods):
-            table.add_row(f"{p:.2f}", *(f"{sp.max_disp_mm[i]:.1f}" for sp in spectra))
-        console.print(table)
+    base = Path(os.environ.get("RAILQUAKE_DATA_DIR") or get_settings().data_dir) / "demo"
+    base.mkdir(parents=True, exist_ok=True)
+    db_file = base / "demo.db"
+    for suffix in ("", "-wal", "-shm"):
+        Path(f"{db_file}{suffix}").unlink(missing_ok=True)
+    os.environ["RAILQUAKE_DATABASE_URL"] = f"sqlite:///{db_file}"
+    os.environ.pop("RAILQUAKE_BROKER_URL", None)
+    reset_settings()
+    db.dispose_engines()
+
+    defn = load_definition(EXAMPLE)
+    owner = get_settings().local_owner
+    n_workers = workers or os.cpu_count() or 1
+    with db.session_factory()() as s:
+        try:
+            study = execution.create_study(s, owner, defn, workers_hint=n_workers)
+        except execution.NotRunnable as exc:
+            console.print(f"[red]error:[/] {exc}")
+            return 1
+        sid = study.id
     console.print(
-        f"{len(structures) * 3 * len(periods)} analyses in {time.perf_counter() - t0:.1f} s"
+        f"[bold]railquake demo[/]: {EXAMPLE.name}: {study.n_cases} cases "
+        f"({', '.join(defn.models)}) in {study.n_batches} batches on {n_workers} processes"
     )
+    t0 = time.perf_counter()
+    from worker.local import run_local
+
+    rep = run_local(sid, workers=n_workers)
+    wall = time.perf_counter() - t0
+    with db.session_factory()() as s:
+        tables.show(s, owner, sid, console=console)
+        tables.print_correlation(queries.correlation_grid(s, owner, sid), console)
+        tables.print_ratios(queries.ratio_grid(s, owner, sid), console)
+        figs = make_report(s, owner, sid, base / "figures")
+        csvs = queries.export_csv(s, owner, sid, base / "csv")
+    console.print(
+        f"{rep.n_computed} analyses in {wall:.1f} s ({rep.solver_s:.1f} s in the solver "
+        f"over {n_workers} processes); study {sid} is {rep.status}"
+    )
+    console.print(f"database: {db_file}")
+    console.print("figures:\n  " + "\n  ".join(str(f) for f in figs))
+    console.print("CSV:\n  " + "\n  ".join(str(f) for f in csvs))
+    return 0 if rep.status == "done" else 1
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -74,11 +74,28 @@ def reset_settings() -> None:
     get_settings.cache_clear()
 
 
+@lru_cache(maxsize=1)
 def railquake_version() -> str:
-    """The installed railquake version (recorded with every study and result)."""
+    """The railquake version recorded with every study and result: the package version plus a
+    fingerprint of the code that computes results (``0.1.0+src.1a2b3c4d``).
+
+    The fingerprint is the sha256 of the sources of ``solver/`` (with its data files) and
+    ``worker/batch.py``, so that a worker whose numerics differ from the study's, even within one
+    release (a development tree), refuses to add results to it.
+    """
+    import hashlib
     from importlib.metadata import PackageNotFoundError, version
 
     try:
-        return version("railquake")
+        base = version("railquake")
     except PackageNotFoundError:  # a source tree that was never installed
-        return "0+unknown"
+        base = "0"
+    root = Path(__file__).resolve().parents[1]
+    files = sorted((root / "solver").rglob("*.py")) + sorted((root / "solver" / "data").glob("*"))
+    files.append(root / "worker" / "batch.py")
+    h = hashlib.sha256()
+    for f in files:
+        if f.is_file() and "__pycache__" not in f.parts:
+            h.update(f.relative_to(root).as_posix().encode())
+            h.update(f.read_bytes())
+    return f"{base}+src.{h.hexdigest()[:8]}"

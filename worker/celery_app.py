@@ -1,0 +1,62 @@
+"""The Celery application: broker from the settings (``RAILQUAKE_BROKER_URL``, Redis), no result
+backend (results go to the SQL store), late acknowledgement.
+
+Reliability: ``task_acks_late`` + ``task_reject_on_worker_lost`` + prefetch 1, so a batch whose
+worker dies (SIGKILL, OOM, a lost node) is not lost: Redis keeps it as unacknowledged and gives
+it to another worker once ``RAILQUAKE_BROKER_VISIBILITY_TIMEOUT`` seconds have passed since it
+was delivered (a worker sweeps for such messages when it starts and every few seconds). A batch
+longer than the visibility timeout would be delivered twice, which is harmless (idempotent
+writes) but wasteful: keep the timeout well above a batch's duration (~1 s by default).
+
+``app`` is the module-level application (``celery -A worker.celery_app worker``);
+:func:`get_app` returns one for another broker URL.
+"""
+
+from __future__ import annotations
+
+from celery import Celery
+
+from service.settings import get_settings
+
+_apps: dict[str, Celery] = {}
+
+
+def make_app(broker_url: str | None = None) -> Celery:
+    """A configured Celery app for ``broker_url`` (default: settings, else local Redis)."""
+    st = get_settings()
+    url = broker_url or st.broker_url or "redis://127.0.0.1:6379/0"
+    vt = float(st.broker_visibility_timeout)
+    app = Celery("railquake", broker=url)
+    app.conf.update(
+        task_acks_late=True,
+        task_reject_on_worker_lost=True,
+        worker_prefetch_multiplier=1,
+        task_ignore_result=True,
+        result_backend=None,
+        task_serializer="json",
+        accept_content=["json"],
+        task_default_queue=st.celery_queue,
+        broker_connection_retry_on_startup=True,
+        broker_transport_options={
+            "visibility_timeout": vt,
+            "unacked_restore_interval": max(1, int(min(10.0, vt / 3.0))),
+            "unacked_restore_throttle": 1,
+        },
+        worker_hijack_root_logger=False,
+        worker_send_task_events=False,
+    )
+    from worker.tasks import register
+
+    register(app)
+    return app
+
+
+def get_app(broker_url: str | None = None) -> Celery:
+    """The Celery app of ``broker_url`` (default: the settings'), created once per process."""
+    url = broker_url or get_settings().broker_url or "redis://127.0.0.1:6379/0"
+    if url not in _apps:
+        _apps[url] = make_app(url)
+    return _apps[url]
+
+
+app = get_app()

@@ -1,0 +1,50 @@
+"""The Celery task ``railquake.run_batch``: a thin wrapper around :func:`worker.batch.run_batch`.
+
+Acknowledged late and rejected (requeued) when its worker process is lost; retried with
+exponential backoff on transient database errors (sqlalchemy OperationalError: a restarting
+database, a lock timeout). Permanent errors (unknown study, another railquake version or
+definition, a failing case) are logged and not retried: the study records them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+from typing import Any
+
+from celery import Celery
+from sqlalchemy.exc import OperationalError
+
+from worker.batch import BatchError, run_batch
+
+log = logging.getLogger("railquake.worker")
+
+
+def run_batch_task(study_id: int, batch: int, definition_hash: str | None = None) -> dict[str, Any]:
+    """Body of the task: run one batch against this worker's database; return its report."""
+    try:
+        rep = run_batch(int(study_id), int(batch), None, definition_hash)
+    except BatchError as exc:
+        log.error("study %s batch %s: %s", study_id, batch, exc)
+        return {"study_id": study_id, "batch": batch, "error": str(exc)}
+    log.info(
+        "study %s batch %s: %d cases computed, %.2f s solver, %.2f s wall%s",
+        study_id, batch, rep.n_computed, rep.solver_s, rep.wall_s,
+        f" (skipped: {rep.skipped})" if rep.skipped else "",
+    )  # fmt: skip
+    return dataclasses.asdict(rep)
+
+
+def register(app: Celery) -> None:
+    """Register ``railquake.run_batch`` on ``app``."""
+    app.task(
+        name="railquake.run_batch",
+        acks_late=True,
+        reject_on_worker_lost=True,
+        autoretry_for=(OperationalError,),
+        retry_backoff=True,
+        retry_backoff_max=60,
+        retry_jitter=True,
+        max_retries=8,
+        ignore_result=True,
+    )(run_batch_task)
