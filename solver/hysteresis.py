@@ -87,24 +87,30 @@ def init_state(P: np.ndarray, S: np.ndarray) -> None:
 
 
 @njit(cache=True)
-def skeleton(P: np.ndarray, x: float) -> tuple[float, float]:
-    """Skeleton force (N) and tangent (N/m) at displacement magnitude x >= 0 (m)."""
-    if x <= P[P_DY]:
-        return P[P_K1] * x, P[P_K1]
-    if x <= P[P_DM]:
-        return P[P_FY] + P[P_K2] * (x - P[P_DY]), P[P_K2]
-    return P[P_FM] + P[P_K3] * (x - P[P_DM]), P[P_K3]
+def _skeleton(K1, K2, K3, dy, fy, dm, fm, x):
+    """Skeleton force and tangent at x >= 0 from scalar parameters (no array argument)."""
+    if x <= dy:
+        return K1 * x, K1
+    if x <= dm:
+        return fy + K2 * (x - dy), K2
+    return fm + K3 * (x - dm), K3
 
 
 @njit(cache=True)
-def _walk(P, d, f, dP, fP, dU, fU, dO, d_new):
-    """Standard rule, canonical frame: move from (d, f) to d_new > d (see module docstring)."""
-    K1 = P[P_K1]
-    K3 = P[P_K3]
-    dy = P[P_DY]
+def skeleton(P: np.ndarray, x: float) -> tuple[float, float]:
+    """Skeleton force (N) and tangent (N/m) at displacement magnitude x >= 0 (m)."""
+    return _skeleton(P[P_K1], P[P_K2], P[P_K3], P[P_DY], P[P_FY], P[P_DM], P[P_FM], x)
+
+
+@njit(cache=True)
+def _walk(K1, K2, K3, dy, fy, dm, fm, alpha, d, f, dP, fP, dU, fU, dO, d_new):
+    """Standard rule, canonical frame: move from (d, f) to d_new > d (see module docstring).
+
+    Takes scalars only (no array), so that numba can inline it without reference counting.
+    """
     # rule 2: unloading from the opposite (negative-force) side
     if f < 0.0:
-        ku = K1 * max(dO / dy, 1.0) ** (-P[P_ALPHA])
+        ku = K1 * max(dO / dy, 1.0) ** (-alpha)
         d_zero = d - f / ku
         if d_new <= d_zero:
             return f + ku * (d_new - d), ku, dP, fP, dU, fU
@@ -134,7 +140,7 @@ def _walk(P, d, f, dP, fP, dU, fU, dO, d_new):
             dU = dP
             fU = fP
     # rule 1: on the skeleton beyond the peak
-    fs, ks = skeleton(P, d_new)
+    fs, ks = _skeleton(K1, K2, K3, dy, fy, dm, fm, d_new)
     if fs < f:  # never drop below the branch we arrive on (continuity guard)
         fs = f + K3 * (d_new - d)
         ks = K3
@@ -174,6 +180,13 @@ def trial(P: np.ndarray, S: np.ndarray, T: np.ndarray, d_new: float) -> tuple[fl
         if delta == 0.0:
             T[S_D] = d_new
             return f, S[S_K]
+        K2 = P[P_K2]
+        K3 = P[P_K3]
+        dy = P[P_DY]
+        fy = P[P_FY]
+        dm = P[P_DM]
+        fm = P[P_FM]
+        alpha = P[P_ALPHA]
         s = 1.0 if delta > 0.0 else -1.0
         reversing = S[S_DIR] != 0.0 and S[S_DIR] != s
         if s > 0.0:
@@ -181,7 +194,22 @@ def trial(P: np.ndarray, S: np.ndarray, T: np.ndarray, d_new: float) -> tuple[fl
                 T[S_DUN] = d
                 T[S_FUN] = f
             fw, k, dP, fP, dU, fU = _walk(
-                P, d, f, S[S_DP], S[S_FP], S[S_DUP], S[S_FUP], -S[S_DN], d_new
+                K1,
+                K2,
+                K3,
+                dy,
+                fy,
+                dm,
+                fm,
+                alpha,
+                d,
+                f,
+                S[S_DP],
+                S[S_FP],
+                S[S_DUP],
+                S[S_FUP],
+                -S[S_DN],
+                d_new,
             )
             f_new = fw
             T[S_DP] = dP
@@ -193,7 +221,22 @@ def trial(P: np.ndarray, S: np.ndarray, T: np.ndarray, d_new: float) -> tuple[fl
                 T[S_DUP] = d
                 T[S_FUP] = f
             fw, k, dP, fP, dU, fU = _walk(
-                P, -d, -f, -S[S_DN], -S[S_FN], -S[S_DUN], -S[S_FUN], S[S_DP], -d_new
+                K1,
+                K2,
+                K3,
+                dy,
+                fy,
+                dm,
+                fm,
+                alpha,
+                -d,
+                -f,
+                -S[S_DN],
+                -S[S_FN],
+                -S[S_DUN],
+                -S[S_FUN],
+                S[S_DP],
+                -d_new,
             )
             f_new = -fw
             T[S_DN] = -dP

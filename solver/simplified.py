@@ -66,12 +66,15 @@ def sdof_kernel(ag, dt, m, c, P, tol, max_iter, rec, hist):
         hist[2, 0] = 0.0
         hist[3, 0] = a + ag[0]
         hist[4, 0] = 0.0
+    kt = K1  # tangent at the committed state
     for i in range(1, n):
         p = -m * ag[i]
-        un = u
+        tol_i = tol * max(abs(p), fy)
+        # first Newton update from the committed state (force f, tangent kt): no trial needed
+        an = -a2 * v - a3 * a
+        vn = v + dt * ((1.0 - GAMMA) * a + GAMMA * an)
+        un = u + (p - m * an - c * vn - f) / (k_mass + kt)
         ok = False
-        an = 0.0
-        vn = 0.0
         fn = 0.0
         for it in range(max_iter):
             an = a0 * (un - u) - a2 * v - a3 * a
@@ -79,7 +82,7 @@ def sdof_kernel(ag, dt, m, c, P, tol, max_iter, rec, hist):
             fn, kt = hy.trial(P, S, T, un)
             r = p - m * an - c * vn - fn
             iters += 1
-            if abs(r) <= tol * max(abs(p), fy):
+            if abs(r) <= tol_i:
                 ok = True
                 break
             if it >= NEWTON_SWITCH:
