@@ -4,7 +4,8 @@ Public API: :class:`Structure`, :class:`Motion`, :class:`Result`, :func:`run_sim
 :func:`sine_suite`, and the modules :mod:`solver.metrics` and :mod:`solver.spectrum`.
 """
 
-from solver import metrics, spectrum
+from solver import metrics, records, spectrum
+from solver.design_motions import design_suite
 from solver.detailed import run_detailed
 from solver.motion import Motion, sine_suite
 from solver.result import Result
@@ -19,9 +20,11 @@ __all__ = [
     "Structure",
     "Vehicle",
     "cyclic",
+    "design_suite",
     "metrics",
     "pushover",
     "run_detailed",
+    "records",
     "run_simplified",
     "sine_suite",
     "spectrum",

@@ -4,16 +4,21 @@ Each motion is a deterministic, spectrum-compatible accelerogram generated again
 5 %-damped spectrum kept as package data (``solver/data/design_spectra.csv``: level, ground,
 period_s, sa_gal, provenance). Generation (docs/motions.md):
 
-1. Gaussian white noise from a fixed seed (derived from the motion's name) times a Jennings-type
-   non-stationary envelope (quadratic rise, plateau, exponential decay) sized for the level's
-   5-95 % (Husid) duration.
-2. Frequency-domain spectral matching (the iteration of SIMQKE, Gasparini & Vanmarcke 1976,
-   applied to the enveloped signal's Fourier amplitudes, as in Kaul 1978 / RASCAL): compute the
-   5 %-damped spectrum (:func:`solver.spectrum.elastic`, Nigam-Jennings), scale every Fourier
-   amplitude by the target/computed ratio interpolated at its frequency, keep the phases,
-   repeat until the spectrum is within a tolerance of the target over the matching band.
-3. Baseline correction after every iteration: a low-frequency taper below 0.1 Hz, then the
-   envelope-weighted linear correction that makes the final velocity and displacement zero.
+1. A random-phase signal from a fixed seed (derived from the motion's name and a trial
+   number): unit Fourier amplitudes, uniform random phases (the SIMQKE construction of
+   Gasparini & Vanmarcke 1976), times a Jennings-type non-stationary envelope (quadratic rise,
+   plateau, exponential decay) sized for the level's 5-95 % (Husid) duration.
+2. Frequency-domain spectral matching (SIMQKE's iteration applied to the enveloped signal, as in
+   Kaul 1978 / RASCAL): compute the 5 %-damped Sa (Nigam-Jennings,
+   :func:`solver.spectrum.sa_only`, the vectorised form of :func:`solver.spectrum.elastic`),
+   scale every Fourier amplitude by the target/computed ratio interpolated at its frequency,
+   keep the phases. Except in the last :data:`FINAL_ITER` iterations, an envelope step then
+   pulls the running RMS half-way back to the envelope, so the duration stays put.
+3. Baseline correction after every iteration: a low-frequency taper below 0.1 Hz, then a
+   constrained least-squares removal of the displacement drift (:class:`BaselineCorrector`:
+   six sqrt(envelope)-weighted Legendre shapes) with final velocity and displacement zero.
+4. The best iterate is kept; if its misfit over 0.1-3 s exceeds :data:`ACCEPT`, the next seed
+   is tried (at most :data:`TRIALS`) and the best of all is kept.
 
 The result is cached on disk (``RAILQUAKE_CACHE_DIR`` or platformdirs' user cache directory
 for "railquake"), keyed by a hash of the target spectrum, the generator settings and
@@ -38,7 +43,7 @@ from pathlib import Path
 import numpy as np
 
 from solver.motion import Motion
-from solver.spectrum import elastic
+from solver.spectrum import sa_only
 from solver.units import GAL
 
 GENERATOR_VERSION = "1"
@@ -50,9 +55,13 @@ DAMPING = 0.05
 #: matching band (s): wider than the 0.1-3 s acceptance band so its ends are not edge points
 MATCH_PERIODS = np.geomspace(0.04, 5.0, 110)
 TOLERANCE = 0.05  # target relative misfit over the matching band
-MAX_ITER = 40
-FINAL_ITER = 10  # the last iterations match the spectrum only (no envelope step)
+MAX_ITER = 35
+FINAL_ITER = 10  # the last iterations use the weaker envelope step
+ENVELOPE_STRENGTH = (0.5, 0.15)  # envelope step before / during the last FINAL_ITER iterations
 ENVELOPE_WINDOW = 2.0  # s, Hann window of the running mean-square in the envelope step
+TRIALS = 4  # deterministic seeds tried per motion, until one is within ACCEPT
+ACCEPT = 0.10  # max |Sa/target - 1| over 0.1-3 s that ends the search over seeds
+CHECK_PERIODS = np.geomspace(0.1, 3.0, 1000)  # s, the acceptance band, for the misfit
 HIGHPASS_HZ = (0.05, 0.1)  # cosine taper to zero below the first, full amplitude above the second
 
 
@@ -79,7 +88,7 @@ class Envelope:
 #: per level: envelope sized for the 5-95 % duration (L2-I long, L2-II short, L1 between)
 ENVELOPES = {
     "L1": Envelope(t_rise=4.0, t_end_plateau=24.0, decay=0.25, duration=45.0),
-    "L2-I": Envelope(t_rise=6.0, t_end_plateau=43.5, decay=0.2, duration=66.0),
+    "L2-I": Envelope(t_rise=6.0, t_end_plateau=44.0, decay=0.2, duration=66.0),
     "L2-II": Envelope(t_rise=2.0, t_end_plateau=12.0, decay=0.4, duration=32.0),
 }
 
@@ -173,18 +182,47 @@ def _end_values(acc: np.ndarray, dt: float) -> tuple[float, float]:
     return float(v[-1]), float(d[-1])
 
 
-def baseline_correct(acc: np.ndarray, dt: float, weight: np.ndarray) -> np.ndarray:
-    """Subtract (a + b t) weight(t) so that the final velocity and displacement are zero.
+BASELINE_TERMS = 6  # weight x Legendre polynomials of degree 0..5
 
-    ``acc`` in m/s^2, ``dt`` in s, ``weight`` a non-negative shape (the envelope) that keeps
-    the correction where the motion is. Returns a new array.
+
+class BaselineCorrector:
+    """Remove displacement drift: subtract sum_k c_k weight(t) P_k(2t/T - 1), k < 6.
+
+    The coefficients minimise the squared displacement over the whole record subject to a
+    final velocity and a final displacement of exactly zero (a constrained least-squares fit
+    of the drift, in the spirit of the polynomial baseline corrections of strong-motion
+    processing). ``weight`` (dimensionless; the generator uses the square root of the
+    envelope) keeps the correction where the motion is; ``dt`` in s. The shapes and the KKT
+    matrix are built once per record.
     """
-    t = np.arange(acc.size) * dt
-    shapes = (weight, t * weight)
-    m = np.array([_end_values(s, dt) for s in shapes]).T  # 2 x 2: rows (v_end, d_end)
-    rhs = np.array(_end_values(acc, dt))
-    a, b = np.linalg.solve(m, rhs)
-    return acc - a * shapes[0] - b * shapes[1]
+
+    def __init__(self, weight: np.ndarray, dt: float) -> None:
+        n = weight.size
+        x = np.linspace(-1.0, 1.0, n)
+        self.dt = dt
+        self.shapes = np.array(
+            [weight * np.polynomial.legendre.Legendre.basis(k)(x) for k in range(BASELINE_TERMS)]
+        )
+        vs, us = zip(*(_integrate(s, dt) for s in self.shapes), strict=True)
+        self.U = np.array(us)  # K x n: displacement of each shape
+        K = BASELINE_TERMS
+        a = np.array([[v[-1] for v in vs], [u[-1] for u in us]])  # end constraints
+        self.kkt = np.zeros((K + 2, K + 2))
+        self.kkt[:K, :K] = self.U @ self.U.T
+        self.kkt[:K, K:] = a.T
+        self.kkt[K:, :K] = a
+
+    def __call__(self, acc: np.ndarray) -> np.ndarray:
+        """The corrected acceleration (m/s^2; a new array)."""
+        v0, u0 = _integrate(acc, self.dt)
+        rhs = np.concatenate((self.U @ u0, [v0[-1], u0[-1]]))
+        c = np.linalg.solve(self.kkt, rhs)[:BASELINE_TERMS]
+        return acc - c @ self.shapes
+
+
+def baseline_correct(acc: np.ndarray, dt: float, weight: np.ndarray) -> np.ndarray:
+    """One-off :class:`BaselineCorrector` (m/s^2 in and out, dt in s)."""
+    return BaselineCorrector(weight, dt)(acc)
 
 
 def d5_95(acc: np.ndarray, dt: float) -> float:
@@ -197,23 +235,25 @@ def d5_95(acc: np.ndarray, dt: float) -> float:
     return float(np.interp(0.95, h, t) - np.interp(0.05, h, t))
 
 
-def _envelope_step(acc: np.ndarray, w: np.ndarray, kernel: np.ndarray) -> np.ndarray:
-    """Pull the running RMS of ``acc`` half-way (in log) towards the envelope ``w``."""
+def _envelope_step(
+    acc: np.ndarray, w: np.ndarray, kernel: np.ndarray, strength: float
+) -> np.ndarray:
+    """Pull the running RMS of ``acc`` towards the envelope ``w``: by the fraction
+    ``strength`` of the way in log (0.5 = half-way)."""
     ms = np.convolve(acc * acc, kernel, mode="same")
     cur = np.sqrt(np.maximum(ms, 1e-12 * ms.max()))
     goal = w * math.sqrt(float(np.sum(acc * acc)) / float(np.sum(w * w)))
-    return acc * np.sqrt(goal / cur)
+    return acc * (goal / cur) ** strength
 
 
-def _seed(name: str) -> int:
-    return zlib.crc32(f"railquake-design/{name}/v{GENERATOR_VERSION}".encode())
+def _seed(name: str, trial: int = 0) -> int:
+    return zlib.crc32(f"railquake-design/{name}/v{GENERATOR_VERSION}/{trial}".encode())
 
 
-def generate(name: str) -> tuple[np.ndarray, dict]:
-    """Generate design motion ``name`` (no cache). Returns (acc in m/s^2, info dict).
+def _match(name: str, seed: int) -> tuple[np.ndarray, int]:
+    """One trial: enveloped noise from ``seed``, matched in the frequency domain.
 
-    ``info`` holds ``iterations``, ``max_misfit`` (max |S/target - 1| over 0.1-3 s) and
-    ``d5_95_s``.
+    Returns the best iterate (by the misfit over 0.1-3 s) and its iteration number.
     """
     level, _ = _check_name(name)
     tg = target(name)
@@ -221,10 +261,11 @@ def generate(name: str) -> tuple[np.ndarray, dict]:
     n = int(round(env.duration / DT)) + 1
     t = np.arange(n) * DT
     w = env(t)
-    rng = np.random.default_rng(_seed(name))
-    acc = rng.standard_normal(n) * w
     nfft = 1 << int(math.ceil(math.log2(2 * n)))
     f = np.fft.rfftfreq(nfft, DT)
+    rng = np.random.default_rng(seed)
+    phase = np.exp(2j * np.pi * rng.random(f.size))  # random phases, flat amplitude (SIMQKE)
+    acc = np.fft.irfft(phase, nfft)[:n] * w
     lo, hi = HIGHPASS_HZ
     hp = np.clip((f - lo) / (hi - lo), 0.0, 1.0)
     hp = 0.5 * (1.0 - np.cos(np.pi * hp))
@@ -235,9 +276,10 @@ def generate(name: str) -> tuple[np.ndarray, dict]:
     k = int(round(ENVELOPE_WINDOW / DT)) | 1
     kernel = np.hanning(k + 2)[1:-1]
     kernel /= kernel.sum()
+    correct = BaselineCorrector(np.sqrt(w), DT)  # sqrt: reaches into the decaying tail
     best = (np.inf, acc, 0)
     for it in range(MAX_ITER + 1):
-        sa = elastic(acc, DT, MATCH_PERIODS, DAMPING).sa
+        sa = sa_only(acc, DT, MATCH_PERIODS, DAMPING)
         ratio = goal / sa
         err = np.abs(1.0 / ratio - 1.0)
         misfit = float(np.max(err[band]))
@@ -248,11 +290,40 @@ def generate(name: str) -> tuple[np.ndarray, dict]:
         r = np.interp(logf, np.log(fm), ratio[::-1])
         spec = np.fft.rfft(acc, nfft) * r * hp
         acc = np.fft.irfft(spec, nfft)[:n]
-        if it < MAX_ITER - FINAL_ITER:
-            acc = _envelope_step(acc, w, kernel)
-        acc = baseline_correct(acc, DT, w)
-    misfit, acc, it = best
-    return acc, {"iterations": it, "max_misfit": misfit, "d5_95_s": d5_95(acc, DT)}
+        strength = ENVELOPE_STRENGTH[0] if it < MAX_ITER - FINAL_ITER else ENVELOPE_STRENGTH[1]
+        if strength > 0:
+            acc = _envelope_step(acc, w, kernel, strength)
+        acc = correct(acc)
+    return best[1], best[2]
+
+
+def misfit(name: str, acc: np.ndarray, periods: np.ndarray = CHECK_PERIODS) -> float:
+    """max |Sa / target - 1| of ``acc`` (m/s^2, dt = :data:`DT`) over ``periods`` (s)."""
+    sa = sa_only(acc, DT, periods, DAMPING) / GAL
+    return float(np.max(np.abs(sa / target(name).at(periods) - 1.0)))
+
+
+def generate(name: str) -> tuple[np.ndarray, dict]:
+    """Generate design motion ``name`` (no cache). Returns (acc in m/s^2, info dict).
+
+    Up to :data:`TRIALS` deterministic seeds are tried in turn; the first whose misfit over
+    0.1-3 s is within :data:`ACCEPT` is kept, else the best. ``info`` holds ``trial``,
+    ``iterations``, ``max_misfit`` (max |Sa/target - 1| over 1000 periods in 0.1-3 s) and
+    ``d5_95_s``.
+    """
+    _check_name(name)
+    best: tuple[float, np.ndarray, int, int] | None = None
+    for trial in range(TRIALS):
+        acc, it = _match(name, _seed(name, trial))
+        mis = misfit(name, acc)
+        if best is None or mis < best[0]:
+            best = (mis, acc, it, trial)
+        if mis <= ACCEPT:
+            break
+    assert best is not None
+    mis, acc, it, trial = best
+    info = {"trial": trial, "iterations": it, "max_misfit": mis, "d5_95_s": d5_95(acc, DT)}
+    return acc, info
 
 
 # ---------------------------------------------------------------------------- cache
@@ -282,7 +353,12 @@ def cache_key(name: str) -> str:
         "tol": TOLERANCE,
         "max_iter": MAX_ITER,
         "highpass": list(HIGHPASS_HZ),
-        "seed": _seed(name),
+        "seeds": [_seed(name, k) for k in range(TRIALS)],
+        "accept": ACCEPT,
+        "final_iter": FINAL_ITER,
+        "envelope_strength": list(ENVELOPE_STRENGTH),
+        "baseline_terms": BASELINE_TERMS,
+        "envelope_window": ENVELOPE_WINDOW,
     }
     return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
 

@@ -235,3 +235,88 @@ def constant_ductility(
         a_out[j] = m_k
         d_out[j] = m_k * k * G_STD / (w * w)
     return InelasticSpectrum(ps, mu, float(damping), hysteresis, k_out, d_out, a_out, ke_out)
+
+
+# ---------------------------------------------------------------------------- Sa only
+@njit(cache=True)
+def _sa_kernel(ag, dt, periods, zeta, coef, state, sa):
+    """Sa over all periods at once: time outer, periods inner (independent, SIMD-friendly).
+
+    ``coef`` (10, np) and ``state`` (4, np) are work arrays supplied by the caller.
+    """
+    m = periods.size
+    for j in range(m):
+        w = 2.0 * math.pi / periods[j]
+        sq = math.sqrt(1.0 - zeta * zeta)
+        wd = w * sq
+        e = math.exp(-zeta * w * dt)
+        s = math.sin(wd * dt)
+        c = math.cos(wd * dt)
+        t1 = (2 * zeta * zeta - 1) / (w * w * dt)
+        t2 = 2 * zeta / (w**3 * dt)
+        coef[0, j] = e * (zeta / sq * s + c)
+        coef[1, j] = e * s / wd
+        coef[2, j] = -w / sq * e * s
+        coef[3, j] = e * (c - zeta / sq * s)
+        coef[4, j] = e * ((t1 + zeta / w) * s / wd + (t2 + 1 / (w * w)) * c) - t2
+        coef[5, j] = -e * (t1 * s / wd + t2 * c) - 1 / (w * w) + t2
+        coef[6, j] = e * (
+            (t1 + zeta / w) * (c - zeta / sq * s) - (t2 + 1 / (w * w)) * (wd * s + zeta * w * c)
+        ) + 1 / (w * w * dt)
+        coef[7, j] = -e * (t1 * (c - zeta / sq * s) - t2 * (wd * s + zeta * w * c)) - 1 / (
+            w * w * dt
+        )
+        coef[8, j] = 2 * zeta * w
+        coef[9, j] = w * w
+        state[0, j] = 0.0
+        state[1, j] = 0.0
+        state[2, j] = 0.0
+        state[3, j] = 0.0
+    a11 = coef[0]
+    a12 = coef[1]
+    a21 = coef[2]
+    a22 = coef[3]
+    b11 = coef[4]
+    b12 = coef[5]
+    b21 = coef[6]
+    b22 = coef[7]
+    k1 = coef[8]
+    k2 = coef[9]
+    x = state[0]
+    v = state[1]
+    hi = state[2]
+    lo = state[3]
+    for i in range(ag.size - 1):
+        g0 = ag[i]
+        g1 = ag[i + 1]
+        for j in range(m):
+            xn = a11[j] * x[j] + a12[j] * v[j] + b11[j] * g0 + b12[j] * g1
+            vn = a21[j] * x[j] + a22[j] * v[j] + b21[j] * g0 + b22[j] * g1
+            x[j] = xn
+            v[j] = vn
+            acc = k1[j] * vn + k2[j] * xn
+            hi[j] = max(hi[j], acc)
+            lo[j] = min(lo[j], acc)
+    for j in range(m):
+        sa[j] = max(hi[j], -lo[j])
+
+
+def sa_only(acc_m_s2: np.ndarray, dt: float, periods: np.ndarray, damping: float = 0.05):
+    """Absolute-acceleration spectrum Sa (m/s^2) only: the fast path of :func:`elastic`.
+
+    No input checks beyond what numpy does (for inner loops such as spectral matching);
+    ``acc_m_s2`` samples every ``dt`` s, ``periods`` (s) a vector. Equals ``elastic(...).sa``
+    except that the t = 0 sample is not counted.
+    """
+    ps = np.ascontiguousarray(periods, dtype=np.float64)
+    out = np.empty(ps.size)
+    _sa_kernel(
+        np.ascontiguousarray(acc_m_s2, dtype=np.float64),
+        float(dt),
+        ps,
+        float(damping),
+        np.empty((10, ps.size)),
+        np.empty((4, ps.size)),
+        out,
+    )
+    return out

@@ -62,3 +62,12 @@ def test_bilinear_and_bad_input(elcentro):
         spectrum.constant_ductility(elcentro.acc, elcentro.dt, [-1.0], 2.0)
     with pytest.raises(ValueError, match="k_hmax_ratio"):
         spectrum.constant_ductility(elcentro.acc, elcentro.dt, [1.0], 2.0, k_hmax_ratio=0.9)
+
+
+def test_sa_only_equals_elastic(elcentro):
+    p = np.geomspace(0.04, 5.0, 37)
+    np.testing.assert_allclose(
+        spectrum.sa_only(elcentro.acc, elcentro.dt, p),
+        spectrum.elastic(elcentro.acc, elcentro.dt, p).sa,
+        rtol=1e-12,
+    )
