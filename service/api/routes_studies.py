@@ -179,7 +179,11 @@ def delete_study(owner: CurrentOwner, session: SessionDep, study_id: int) -> Res
 
 Model = Literal["simplified", "detailed"]
 CaseStatus = Literal["pending", "ok", "wheel_unloaded", "derailed", "diverged"]
-Finite = Annotated[float, Query(gt=0, le=1e6, allow_inf_nan=False)]
+
+
+def _positive(description: str) -> Any:
+    """A finite positive float query parameter (NaN and infinity refused with 422)."""
+    return Query(gt=0, le=1e6, allow_inf_nan=False, description=description)
 
 
 @router.get("/{study_id}/spectra", response_model=schemas.SpectraAnswer, responses=ERRORS_404)
@@ -189,9 +193,9 @@ def get_spectra(
     cache: CacheDep,
     study_id: int,
     model: Model | None = None,
-    T_eq: Annotated[float | None, Finite] = None,
-    w_s: Annotated[float | None, Finite] = None,
-    amplitude: Annotated[float | None, Finite] = None,
+    T_eq: Annotated[float | None, _positive("s")] = None,
+    w_s: Annotated[float | None, _positive("kN/m")] = None,
+    amplitude: Annotated[float | None, _positive("gal")] = None,
 ) -> schemas.SpectraAnswer:
     """Displacement response spectra (peak mm over the sine periods), filtered by model, T_eq
     (s), w_s (kN/m) and amplitude (gal) (the paper's Fig. 6a)."""
@@ -212,7 +216,7 @@ def get_correlation(
     session: SessionDep,
     cache: CacheDep,
     study_id: int,
-    amplitude: Annotated[float | None, Finite] = None,
+    amplitude: Annotated[float | None, _positive("gal")] = None,
 ) -> schemas.CorrelationAnswer:
     """Correlation of the detailed and simplified spectra on the T_eq × w_s grid, one grid per
     sine amplitude or only ``amplitude`` (gal) (the paper's Fig. 6b). Empty without both models."""
@@ -253,11 +257,11 @@ def list_cases(
     session: SessionDep,
     study_id: int,
     model: Model | None = None,
-    T_eq: Annotated[float | None, Finite] = None,
-    w_s: Annotated[float | None, Finite] = None,
+    T_eq: Annotated[float | None, _positive("s")] = None,
+    w_s: Annotated[float | None, _positive("kN/m")] = None,
     wave: Annotated[str | None, Query(max_length=100)] = None,
-    amplitude: Annotated[float | None, Finite] = None,
-    period: Annotated[float | None, Finite] = None,
+    amplitude: Annotated[float | None, _positive("gal")] = None,
+    period: Annotated[float | None, _positive("s")] = None,
     status_: Annotated[CaseStatus | None, Query(alias="status")] = None,
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
     offset: Annotated[int, Query(ge=0, le=10_000_000)] = 0,

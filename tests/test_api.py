@@ -1,0 +1,392 @@
+"""HTTP API tests: a real API server (uvicorn) and a real Celery worker on Redis, PostgreSQL store.
+
+The happy path (upload a record, submit a two-model study, watch it finish, query every result
+endpoint, recompute a case's histories), each error code (401, 404, 413, 422, 503 where it
+applies), auth (no token, a bad token, hashed storage) and ownership (another owner's ids are 404).
+Plus unit tests of the token helpers, which need no services.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import math
+import time
+
+import httpx
+import numpy as np
+import pytest
+
+from service.api import auth
+
+pytest_plugins = ["api_fixtures"]
+
+STUDY = {
+    "name": "api-happy-path",
+    "models": ["simplified", "detailed"],
+    "structure": {"T_eq": [0.5, 1.0], "w_s": [18, 300]},
+    "suites": {
+        "sine": {
+            "periods": [0.5, 1.0, 1.3],
+            "amplitudes_gal": [200],
+            "cycles": 3,
+            "ramp_cycles": 1.0,
+            "free_vibration_s": 1.0,
+        }
+    },
+}
+
+
+def record_text(seconds: float = 4.0, dt: float = 0.01) -> str:
+    """A two-column record (time s, acceleration gal): a 1 Hz sine of 150 gal."""
+    t = np.arange(0.0, seconds, dt)
+    a = 150.0 * np.sin(2 * np.pi * t) * np.minimum(1.0, t)
+    return "# time_s acc_gal\n" + "\n".join(f"{x:.3f} {y:.6f}" for x, y in zip(t, a, strict=True))
+
+
+def wait_done(client: httpx.Client, study_id: int, timeout: float = 90.0) -> dict:
+    """Poll GET /studies/{id} until the study leaves queued/running."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        r = client.get(f"/studies/{study_id}")
+        assert r.status_code == 200, r.text
+        body = r.json()
+        if body["status"] not in ("queued", "running"):
+            return body
+        time.sleep(0.3)
+    raise AssertionError(f"study {study_id} did not finish in {timeout} s: {body}")
+
+
+# ----------------------------------------------------------------------------- no services
+
+
+def test_token_helpers() -> None:
+    a, b = auth.generate_token(), auth.generate_token()
+    assert a != b and a.startswith("rq_") and len(a) >= 40
+    h = auth.hash_token(a)
+    assert h == hashlib.sha256(a.encode()).hexdigest() and len(h) == 64
+    assert auth.token_matches(a, h) and not auth.token_matches(b, h)
+    assert auth.parse_bearer("Bearer  xyz ") == "xyz"
+    assert auth.parse_bearer("Basic xyz") is None and auth.parse_bearer(None) is None
+    with pytest.raises(ValueError, match="token"):
+        auth.hash_token("")
+
+
+# ----------------------------------------------------------------------------- services
+
+
+@pytest.fixture(scope="module")
+def alice(api_stack) -> httpx.Client:  # type: ignore[no-untyped-def]
+    with httpx.Client(
+        base_url=api_stack.base_url, headers=api_stack.headers("alice"), timeout=60
+    ) as c:
+        yield c
+
+
+@pytest.fixture(scope="module")
+def bob(api_stack) -> httpx.Client:  # type: ignore[no-untyped-def]
+    with httpx.Client(
+        base_url=api_stack.base_url, headers=api_stack.headers("bob"), timeout=60
+    ) as c:
+        yield c
+
+
+@pytest.fixture(scope="module")
+def finished(alice: httpx.Client) -> dict:
+    """A record uploaded by alice and a two-model study over sines + that record, finished."""
+    r = alice.post(
+        "/motions",
+        files={"file": ("wave.txt", record_text().encode(), "text/plain")},
+        data={"unit": "gal", "name": "test wave"},
+    )
+    assert r.status_code == 201, r.text
+    motion = r.json()
+    body = {**STUDY, "suites": {**STUDY["suites"], "records": {"motion_ids": [motion["id"]]}}}
+    r = alice.post("/studies", json=body)
+    assert r.status_code == 201, r.text
+    created = r.json()
+    assert r.headers["location"] == f"/studies/{created['id']}"
+    assert created["n_cases"] == 2 * 2 * 2 * (3 + 1)
+    assert created["executor"] == "celery"
+    study = wait_done(alice, created["id"])
+    return {"motion": motion, "created": created, "study": study}
+
+
+def test_health(api_stack) -> None:  # type: ignore[no-untyped-def]
+    r = httpx.get(api_stack.base_url + "/health")
+    assert r.status_code == 200, r.text
+    body = r.json()
+    assert body["status"] == "ok" and body["executor"] == "celery"
+    assert body["database"]["ok"] and body["broker"]["ok"]
+
+
+def test_every_endpoint_needs_a_token(api_stack) -> None:  # type: ignore[no-untyped-def]
+    spec = httpx.get(api_stack.base_url + "/openapi.json").json()
+    assert "bearer" in spec["components"]["securitySchemes"]
+    checked = 0
+    for path, ops in spec["paths"].items():
+        for method in ops:
+            url = api_stack.base_url + path.replace("{study_id}", "1").replace(
+                "{case_id}", "1"
+            ).replace("{motion_id}", "1")
+            for headers in ({}, {"Authorization": "Bearer rq_not-a-token"}):
+                r = httpx.request(method.upper(), url, headers=headers)
+                if path == "/health":
+                    assert r.status_code in (200, 503)
+                    continue
+                assert r.status_code == 401, (method, path, r.status_code, r.text)
+                assert r.headers["www-authenticate"] == "Bearer"
+                checked += 1
+    assert checked >= 2 * 15
+
+
+def test_tokens_are_stored_hashed(api_stack) -> None:  # type: ignore[no-untyped-def]
+    from sqlalchemy import select
+
+    from service import db
+    from service.models import ApiToken
+
+    token = api_stack.token("carol", name="hashed")
+    with db.session_scope(api_stack.db_url) as s:
+        rows = s.execute(select(ApiToken).where(ApiToken.owner == "carol")).scalars().all()
+        assert [r.token_hash for r in rows] == [hashlib.sha256(token.encode()).hexdigest()]
+        assert all(token not in (r.name, r.token_hash) for r in rows)
+    r = httpx.get(api_stack.base_url + "/studies", headers={"Authorization": f"Bearer {token}"})
+    assert r.status_code == 200 and r.json()["total"] == 0
+    with db.session_scope(api_stack.db_url) as s:
+        assert s.scalars(select(ApiToken.last_used_at).where(ApiToken.owner == "carol")).one()
+
+
+def test_happy_path_study(alice: httpx.Client, finished: dict) -> None:
+    study = finished["study"]
+    sid = study["id"]
+    assert study["status"] == "done" and study["progress"] == 1.0
+    assert study["n_results"] == study["n_cases"] == 32
+    assert study["axes"]["T_eq"] == [0.5, 1.0] and study["axes"]["w_s"] == [18.0, 300.0]
+    assert study["axes"]["motions"] == [f"record:{finished['motion']['id']}"]
+    assert sum(v["total"] for v in study["outcomes"].values()) == 32
+    assert all(v["pending"] == 0 for v in study["outcomes"].values())
+
+    page = alice.get("/studies", params={"limit": 1}).json()
+    assert page["items"][0]["id"] == sid and page["limit"] == 1 and page["total"] >= 1
+
+    corr = alice.get(f"/studies/{sid}/correlation").json()["grids"]
+    assert [g["amplitude_gal"] for g in corr] == [200.0]
+    g = corr[0]
+    assert g["T_eq"] == [0.5, 1.0] and g["w_s"] == [18.0, 300.0]
+    assert sum(map(sum, g["n_points"])) + sum(map(sum, g["n_excluded"])) == 4 * 3
+    for row in g["r"]:
+        for r in row:
+            assert r is None or -1.0 <= r <= 1.0
+    assert alice.get(f"/studies/{sid}/correlation", params={"amplitude": 50}).json() == {
+        "grids": []
+    }
+
+    # the spectra behind one coefficient give the same coefficient
+    sp = alice.get(
+        f"/studies/{sid}/spectra", params={"T_eq": 0.5, "w_s": 300, "amplitude": 200}
+    ).json()["series"]
+    assert sorted(s["model"] for s in sp) == ["detailed", "simplified"]
+    by = {s["model"]: s for s in sp}
+    assert by["simplified"]["periods_s"] == [0.5, 1.0, 1.3]
+    if g["n_points"][0][1] == 3:
+        x, y = np.array(by["detailed"]["max_disp_mm"]), np.array(by["simplified"]["max_disp_mm"])
+        assert g["r"][0][1] == pytest.approx(np.corrcoef(x, y)[0, 1], abs=1e-9)
+
+    ratios = alice.get(f"/studies/{sid}/ratios").json()["grids"]
+    wave = f"record:{finished['motion']['id']}"
+    assert [rg["wave"] for rg in ratios] == [wave]
+    rg = ratios[0]
+    for i in range(2):
+        for j in range(2):
+            s_mm, d_mm, q = rg["simplified_mm"][i][j], rg["detailed_mm"][i][j], rg["ratio"][i][j]
+            assert s_mm > 0 and d_mm > 0
+            if q is not None:
+                assert q == pytest.approx(s_mm / d_mm, rel=1e-12)
+    assert alice.get(f"/studies/{sid}/ratios", params={"motion": wave}).json()["grids"] == ratios
+
+    cases = alice.get(f"/studies/{sid}/cases", params={"model": "simplified", "limit": 5}).json()
+    assert cases["total"] == 16 and len(cases["items"]) == 5
+    assert all(c["model"] == "simplified" and c["status"] != "pending" for c in cases["items"])
+    one = alice.get(f"/studies/{sid}/cases", params={"wave": wave, "T_eq": 1.0, "w_s": 18}).json()
+    assert one["total"] == 2
+
+    case = cases["items"][0]
+    detail = alice.get(f"/studies/{sid}/cases/{case['id']}").json()
+    assert detail["max_disp_mm"] == pytest.approx(1e3 * detail["summary"]["max_disp_m"])
+
+    # time histories recomputed on demand reproduce the stored peak
+    hist = alice.get(f"/studies/{sid}/cases/{case['id']}/history").json()
+    assert hist["n_points"] <= 5000 and len(hist["t_s"]) == hist["n_points"]
+    assert hist["series"]["disp"]["unit"] == "mm"
+    peak = max(abs(v) for v in hist["series"]["disp"]["values"])
+    assert peak <= detail["max_disp_mm"] * (1 + 1e-9)
+    if hist["n_points"] == hist["n_points_full"]:
+        assert peak == pytest.approx(detail["max_disp_mm"], rel=1e-9)
+    small = alice.get(f"/studies/{sid}/cases/{case['id']}/history", params={"max_points": 100})
+    assert small.status_code == 200 and small.json()["n_points"] <= 100
+
+    det = alice.get(f"/studies/{sid}/cases", params={"model": "detailed", "limit": 1}).json()
+    dh = alice.get(f"/studies/{sid}/cases/{det['items'][0]['id']}/history").json()
+    assert dh["n_points"] <= 5000 < dh["n_points_full"] or dh["n_points"] == dh["n_points_full"]
+    assert "flange_force" in dh["series"] and dh["series"]["flange_force"]["unit"] == "kN"
+
+    exp = alice.get(f"/studies/{sid}/export.csv")
+    assert exp.status_code == 200 and exp.headers["content-type"].startswith("text/csv")
+    rows = list(csv.DictReader(io.StringIO(exp.text)))
+    assert len(rows) == 32 and {r["model"] for r in rows} == {"simplified", "detailed"}
+    assert all(math.isfinite(float(r["max_disp_mm"])) for r in rows)
+
+
+def test_motions(alice: httpx.Client, finished: dict) -> None:
+    m = finished["motion"]
+    assert m["source_format"] == "two-column" and m["dt_s"] == pytest.approx(0.01)
+    assert m["pga_gal"] == pytest.approx(150.0, rel=0.01)
+    listed = alice.get("/motions").json()
+    assert m["id"] in [x["id"] for x in listed["items"]]
+    detail = alice.get(f"/motions/{m['id']}", params={"periods": 20}).json()
+    sp = detail["spectrum"]
+    assert len(sp["periods_s"]) == len(sp["sa_gal"]) == 20
+    # a 1 Hz sine: the 5 % spectrum peaks near T = 1 s
+    assert sp["periods_s"][int(np.argmax(sp["sa_gal"]))] == pytest.approx(1.0, rel=0.25)
+
+
+def test_errors(alice: httpx.Client, finished: dict) -> None:
+    # 422 with field-level messages
+    bad = {**STUDY, "structure": {"T_eq": [-1.0], "w_s": [18]}}
+    r = alice.post("/studies", json=bad)
+    assert r.status_code == 422
+    assert ["body", "structure", "T_eq", 0] in [e["loc"] for e in r.json()["detail"]]
+    r = alice.post("/studies", json={**STUDY, "suites": {}})
+    assert r.status_code == 422 and "suite" in r.text
+    r = alice.post("/studies", json={**STUDY, "surprise": 1})
+    assert r.status_code == 422 and ["body", "surprise"] in [e["loc"] for e in r.json()["detail"]]
+    # 413 over the case bound (RAILQUAKE_MAX_CASES_PER_STUDY=5000 in the test stack)
+    big = {**STUDY, "structure": {"T_eq": [0.5, 1.0, 1.5], "w_s": list(range(10, 60))}}
+    big["suites"] = {"sine": {"periods": {"start": 0.2, "stop": 8, "count": 80}}}
+    r = alice.post("/studies", json=big)
+    assert r.status_code == 413 and "5000" in r.json()["detail"]
+    # 422 for a record the caller does not have
+    r = alice.post("/studies", json={**STUDY, "suites": {"records": {"motion_ids": [999999]}}})
+    assert r.status_code == 422 and "999999" in r.text
+    # 404
+    assert alice.get("/studies/999999").status_code == 404
+    assert alice.get(f"/studies/{finished['study']['id']}/cases/999999").status_code == 404
+    assert alice.get("/motions/999999").status_code == 404
+    # the record parser's message for a bad file, 413 for a file over the upload bound
+    r = alice.post(
+        "/motions", files={"file": ("bad.txt", b"0.0 1.0\n0.01 abc\n", "text/plain")},
+        data={"unit": "gal", "format": "two-column"},
+    )  # fmt: skip
+    assert r.status_code == 422
+    assert r.json()["detail"][0]["loc"] == ["body", "file"] and "line" in r.text
+    r = alice.post("/motions", files={"file": ("x.txt", b"", "text/plain")}, data={"dt": "0.01"})
+    assert r.status_code == 422
+    r = alice.post("/motions", files={"file": ("big.txt", b"1.0\n" * 70_000, "text/plain")})
+    assert r.status_code == 413
+    r = alice.post("/motions", data={"unit": "gal"})
+    assert r.status_code == 422
+    r = alice.get(f"/studies/{finished['study']['id']}/spectra", params={"T_eq": "nan"})
+    assert r.status_code == 422
+
+
+def test_study_upload_form(alice: httpx.Client) -> None:
+    toml = b'name = "from-a-file"\n[structure]\nT_eq = [0.5]\nw_s = [35]\n'
+    toml += b"[suites.sine]\nperiods = [0.5, 1.0]\namplitudes_gal = [50]\ncycles = 2\n"
+    toml += b"ramp_cycles = 1.0\nfree_vibration_s = 0.5\n"
+    r = alice.post("/studies/upload", files={"file": ("s.toml", toml, "application/toml")})
+    assert r.status_code == 201, r.text
+    assert r.json()["n_cases"] == 2
+    r = alice.post("/studies/upload", files={"file": ("s.toml", b"name = [", "application/toml")})
+    assert r.status_code == 422 and "not a study file" in r.text
+    r = alice.post(
+        "/studies/upload", files={"file": ("s.json", b'{"name": "x"}', "application/json")}
+    )
+    assert r.status_code == 422
+    assert ["body", "file", "structure"] in [e["loc"] for e in r.json()["detail"]]
+    wait_done(alice, r_id := alice.get("/studies", params={"limit": 1}).json()["items"][0]["id"])
+    assert alice.get(f"/studies/{r_id}").json()["name"] == "from-a-file"
+
+
+def test_ownership(alice: httpx.Client, bob: httpx.Client, finished: dict) -> None:
+    sid = finished["study"]["id"]
+    mid = finished["motion"]["id"]
+    case_id = alice.get(f"/studies/{sid}/cases", params={"limit": 1}).json()["items"][0]["id"]
+    for path in (
+        f"/studies/{sid}",
+        f"/studies/{sid}/spectra",
+        f"/studies/{sid}/correlation",
+        f"/studies/{sid}/ratios",
+        f"/studies/{sid}/cases",
+        f"/studies/{sid}/cases/{case_id}",
+        f"/studies/{sid}/cases/{case_id}/history",
+        f"/studies/{sid}/export.csv",
+        f"/motions/{mid}",
+    ):
+        r = bob.get(path)
+        assert r.status_code == 404, (path, r.status_code)
+        # exactly the answer for an id that does not exist
+        twin = alice.get(path.replace(f"/{sid}", "/999999", 1).replace(f"/{mid}", "/999999"))
+        assert r.json()["detail"].replace(str(sid), "N").replace(str(mid), "N") == twin.json()[
+            "detail"
+        ].replace("999999", "N")
+    assert bob.post(f"/studies/{sid}/cancel").status_code == 404
+    assert bob.delete(f"/studies/{sid}").status_code == 404
+    assert sid not in [s["id"] for s in bob.get("/studies").json()["items"]]
+    assert mid not in [m["id"] for m in bob.get("/motions").json()["items"]]
+    r = bob.post("/studies", json={**STUDY, "suites": {"records": {"motion_ids": [mid]}}})
+    assert r.status_code == 422
+    assert alice.get(f"/studies/{sid}").status_code == 200
+
+
+def test_cancel_and_delete(alice: httpx.Client) -> None:
+    body = {
+        **STUDY,
+        "name": "to-cancel",
+        "models": ["detailed"],
+        "structure": {"T_eq": [0.5, 1.0, 1.5, 2.0], "w_s": [18, 35, 50, 100, 150]},
+        "suites": {"sine": {"periods": {"start": 0.5, "stop": 4.0, "count": 40}}},
+    }
+    r = alice.post("/studies", json=body)
+    assert r.status_code == 201, r.text
+    sid = r.json()["id"]
+    r = alice.post(f"/studies/{sid}/cancel")
+    assert r.status_code == 200 and r.json()["status"] == "cancelled"
+    assert alice.post(f"/studies/{sid}/cancel").json()["status"] == "cancelled"
+    time.sleep(1.0)
+    later = alice.get(f"/studies/{sid}").json()
+    assert later["status"] == "cancelled" and later["n_results"] < later["n_cases"]
+    assert alice.delete(f"/studies/{sid}").status_code == 204
+    assert alice.get(f"/studies/{sid}").status_code == 404
+    assert alice.delete(f"/studies/{sid}").status_code == 404
+
+
+def test_dashboard_assets_are_served(api_stack) -> None:  # type: ignore[no-untyped-def]
+    base = api_stack.base_url
+    page = httpx.get(base + "/")
+    assert page.status_code == 200 and "text/html" in page.headers["content-type"]
+    assert "/dashboard/plotly.min.js" in page.text and "cdn" not in page.text.lower()
+    js = httpx.get(base + "/dashboard/plotly.min.js")
+    assert js.status_code == 200 and len(js.content) > 1_000_000 and b"plotly" in js.content[:200]
+    assert httpx.get(base + "/dashboard/app.js").status_code == 200
+    assert httpx.get(base + "/docs").status_code == 200
+
+
+def test_cli_token_create(api_stack, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    from typer.testing import CliRunner
+
+    from service.cli import app
+    from service.settings import reset_settings
+
+    monkeypatch.setenv("RAILQUAKE_DATABASE_URL", api_stack.db_url)
+    reset_settings()
+    try:
+        out = CliRunner().invoke(app, ["token", "create", "laptop", "--owner", "dave"])
+    finally:
+        reset_settings()
+    assert out.exit_code == 0, out.output
+    token = out.stdout.strip().splitlines()[0]
+    assert token.startswith("rq_")
+    r = httpx.get(api_stack.base_url + "/studies", headers={"Authorization": f"Bearer {token}"})
+    assert r.status_code == 200
