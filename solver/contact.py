@@ -80,7 +80,7 @@ A_Q, A_CREEP, A_CREEP_Y, A_MUQ, A_FLANGE = 0, 8, 16, 24, 32
 NAUX = 36
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath={"nsz", "arcp", "contract", "reassoc"})
 def element_forces(e, ed, eoff, par, P, S, T, s, aux):
     """Internal element forces ``s`` (N, N m) at coordinates ``e`` (m, rad) and rates ``ed``.
 
@@ -101,13 +101,18 @@ def element_forces(e, ed, eoff, par, P, S, T, s, aux):
     lam = par[C_LAMBDA]
     linear = par[C_LINEAR] != 0.0
     keep = par[C_KEEP] != 0.0
+    inv_g = 1.0 / G
+    inv_d0 = 1.0 / d0
+    inv_v = 1.0 / V
+    lam_r0 = lam / r0
+    b0_v = b0 * inv_v
     # vertical: tread loads
     for i in range(8):
         d = -e[i]
         if linear:
             q = kh0 * d
         elif d >= d0 or (d > 0.0 and not keep):
-            x = d / G
+            x = d * inv_g
             q = x * math.sqrt(x)
         elif keep:
             q = Q0 + kh0 * (d - d0)
@@ -127,8 +132,8 @@ def element_forces(e, ed, eoff, par, P, S, T, s, aux):
             i = 2 * k + side
             sg = 1.0 if side == 0 else -1.0
             q = aux[A_Q + i]
-            xix = -sg * (lam * y / r0 + b0 * psid / V)
-            xiy = yd / V - psi
+            xix = -sg * (lam_r0 * y + b0_v * psid)
+            xiy = yd * inv_v - psi
             if linear:
                 fx = -f11 * xix
                 fy = -f22 * xiy
@@ -137,7 +142,7 @@ def element_forces(e, ed, eoff, par, P, S, T, s, aux):
                 if keep and q < Q0:
                     scale = (q / Q0) ** (2.0 / 3.0)
                 else:
-                    scale = -e[i] / d0
+                    scale = -e[i] * inv_d0
                 fx = -f11 * scale * xix
                 fy = -f22 * scale * xiy
                 flin = math.sqrt(fx * fx + fy * fy)

@@ -41,8 +41,9 @@ NE = ct.NE
 S_DOF = 31
 BETA = 0.25
 GAMMA = 0.5
-TOL = 1e-7  # element-wise: |g_new - g| <= TOL * (Q0 + |s|)
+TOL = 1e-6  # element-wise: |g_new - g| <= TOL * (Q0 + |s|)
 MAX_ITER = 50
+FASTMATH = {"nsz", "arcp", "contract", "reassoc"}  # no nnan/ninf: inf and NaN checks stay valid
 DEFAULT_DT = 1e-3
 
 CARBODY = 0
@@ -392,7 +393,7 @@ def static_equilibrium(model: Model, tol: float = 1e-10, max_iter: int = 50):
 
 
 # ----------------------------------------------------------------------------- kernel
-@njit(cache=True)
+@njit(cache=True, fastmath=FASTMATH)
 def detailed_kernel(
     ag,
     dt,
@@ -400,7 +401,7 @@ def detailed_kernel(
     lat,
     fgrav,
     Kinv,
-    W,
+    WT,
     R,
     kref,
     b_idx,
@@ -428,7 +429,8 @@ def detailed_kernel(
 ):
     """Integrate the detailed model from the static state ``q0`` under ground acc ``ag``.
 
-    ``ag`` m/s^2 at steps of ``dt`` s. ``Kinv = K_eff^-1``, ``W = Kinv B``, ``R = B^T W``;
+    ``ag`` m/s^2 at steps of ``dt`` s. ``Kinv = K_eff^-1`` (symmetric), ``WT = (Kinv B)^T``,
+    ``R = B^T Kinv B`` (symmetric);
     ``b_*`` / ``d_*``: sparse element and damper vectors (index, value, count per row).
     ``acc0``: accelerations at t = 0 (relative). The final q and v go to ``q_out``, ``v_out``.
     Writes peaks and energies into ``out`` (layout ``O_*``) and, if ``rec``, the rows of
@@ -458,6 +460,7 @@ def detailed_kernel(
     eb = np.zeros(NE)
     g = np.zeros(NE)
     gn = np.zeros(NE)
+    gp = np.zeros(NE)
     s = np.zeros(NE)
     sn = np.zeros(NE)
     aux = np.zeros(ct.NAUX)
@@ -472,6 +475,7 @@ def detailed_kernel(
         acc[i] = acc0[i]
     for r in range(NE):
         g[r] = kref[r] * en[r] - sn[r]
+        gp[r] = g[r]
     status = OK
     steps = 0
     iters = 0
@@ -515,11 +519,13 @@ def detailed_kernel(
             x *= d_c[r]
             for m in range(d_nnz[r]):
                 b[d_idx[r, m]] += d_val[r, m] * x
+        # qb = Kinv b as a sum of rows (Kinv is symmetric): independent lanes, vectorisable
         for i in range(NDOF):
-            x = 0.0
-            for j in range(NDOF):
-                x += Kinv[i, j] * b[j]
-            qb[i] = x
+            qb[i] = 0.0
+        for j in range(NDOF):
+            bj = b[j]
+            for i in range(NDOF):
+                qb[i] += Kinv[j, i] * bj
         for r in range(NE):
             x = 0.0
             for m in range(b_nnz[r]):
@@ -529,11 +535,13 @@ def detailed_kernel(
         ok = False
         for it in range(max_iter):
             for r in range(NE):
-                x = eb[r]
-                for c in range(NE):
-                    x += R[r, c] * g[c]
-                e[r] = x
-                ed[r] = a1 * (x - en[r]) - edn[r]
+                e[r] = eb[r]
+            for c in range(NE):
+                gc = g[c]
+                for r in range(NE):
+                    e[r] += R[c, r] * gc  # R is symmetric
+            for r in range(NE):
+                ed[r] = a1 * (e[r] - en[r]) - edn[r]
             ct.element_forces(e, ed, eoff, par, P, S, T, s, aux)
             iters += 1
             conv = True
@@ -556,10 +564,11 @@ def detailed_kernel(
             break
         # full state: q = qb + W g  (g: the pseudo-forces that produced e)
         for i in range(NDOF):
-            x = qb[i]
-            for c in range(NE):
-                x += W[i, c] * g[c]
-            qn[i] = x
+            qn[i] = qb[i]
+        for c in range(NE):
+            gc = g[c]
+            for i in range(NDOF):
+                qn[i] += WT[c, i] * gc
         # energies (trapezoidal): seismic input, dampers, elements
         for i in range(NDOF):
             du = qn[i] - q[i]
@@ -587,7 +596,10 @@ def detailed_kernel(
             sn[r] = s[r]
             edn[r] = ed[r]
             en[r] = e[r]
-            g[r] = gn[r]
+            # predictor of the next step: linear extrapolation of the pseudo-forces
+            x = gn[r]
+            g[r] = 2.0 * x - gp[r]
+            gp[r] = x
         hy.commit(S, T)
         steps = step
         # peaks and outcomes
@@ -758,7 +770,7 @@ class Prepared:
     eoff: np.ndarray
     kref: np.ndarray
     Kinv: np.ndarray
-    W: np.ndarray
+    WT: np.ndarray
     R: np.ndarray
     sparse_b: tuple
     sparse_d: tuple
@@ -775,8 +787,10 @@ def prepare(model: Model, dt: float) -> Prepared:
     B = model.B
     Keff = np.diag(a0 * model.mass) + a1 * model.C + model.K + (B * kref) @ B.T
     Kinv = np.linalg.inv(Keff)
+    Kinv = 0.5 * (Kinv + Kinv.T)
     W = Kinv @ B
     R = B.T @ W
+    R = 0.5 * (R + R.T)
     return Prepared(
         model=model,
         dt=dt,
@@ -786,7 +800,7 @@ def prepare(model: Model, dt: float) -> Prepared:
         eoff=eoff,
         kref=kref,
         Kinv=np.ascontiguousarray(Kinv),
-        W=np.ascontiguousarray(W),
+        WT=np.ascontiguousarray(W.T),
         R=np.ascontiguousarray(R),
         sparse_b=_sparse_rows(B.T),
         sparse_d=_sparse_rows(model.dampers),
@@ -822,7 +836,7 @@ def simulate(
         m.lat,
         m.fgrav,
         prep.Kinv,
-        prep.W,
+        prep.WT,
         prep.R,
         prep.kref,
         bi,
