@@ -14,9 +14,10 @@ period_s, sa_gal, provenance). Generation (docs/motions.md):
    scale every Fourier amplitude by the target/computed ratio interpolated at its frequency,
    keep the phases. Except in the last :data:`FINAL_ITER` iterations, an envelope step then
    pulls the running RMS half-way back to the envelope, so the duration stays put.
-3. Baseline correction after every iteration: a low-frequency taper below 0.1 Hz, then a
-   constrained least-squares removal of the displacement drift (:class:`BaselineCorrector`:
-   six sqrt(envelope)-weighted Legendre shapes) with final velocity and displacement zero.
+3. Band limits and baseline correction after every iteration: a cosine band taper (zero below
+   0.05 Hz and above 45 Hz, full between 0.1 and 25 Hz), then a constrained least-squares
+   removal of the displacement drift (:class:`BaselineCorrector`: six sqrt(envelope)-weighted
+   Legendre shapes) with final velocity and displacement exactly zero.
 4. The best iterate is kept; if its misfit over 0.1-3 s exceeds :data:`ACCEPT`, the next seed
    is tried (at most :data:`TRIALS`) and the best of all is kept.
 
@@ -63,6 +64,7 @@ TRIALS = 4  # deterministic seeds tried per motion, until one is within ACCEPT
 ACCEPT = 0.10  # max |Sa/target - 1| over 0.1-3 s that ends the search over seeds
 CHECK_PERIODS = np.geomspace(0.1, 3.0, 1000)  # s, the acceptance band, for the misfit
 HIGHPASS_HZ = (0.05, 0.1)  # cosine taper to zero below the first, full amplitude above the second
+LOWPASS_HZ = (25.0, 45.0)  # full amplitude below the first, cosine taper to zero at the second
 
 
 @dataclass(frozen=True)
@@ -269,6 +271,9 @@ def _match(name: str, seed: int) -> tuple[np.ndarray, int]:
     lo, hi = HIGHPASS_HZ
     hp = np.clip((f - lo) / (hi - lo), 0.0, 1.0)
     hp = 0.5 * (1.0 - np.cos(np.pi * hp))
+    lo, hi = LOWPASS_HZ
+    lp = np.clip((hi - f) / (hi - lo), 0.0, 1.0)
+    hp *= 0.5 * (1.0 - np.cos(np.pi * lp))
     fm = 1.0 / MATCH_PERIODS[::-1]  # ascending frequencies
     goal = tg.at(MATCH_PERIODS) * GAL
     band = (MATCH_PERIODS >= 0.1 - 1e-9) & (MATCH_PERIODS <= 3.0 + 1e-9)
@@ -353,6 +358,7 @@ def cache_key(name: str) -> str:
         "tol": TOLERANCE,
         "max_iter": MAX_ITER,
         "highpass": list(HIGHPASS_HZ),
+        "lowpass": list(LOWPASS_HZ),
         "seeds": [_seed(name, k) for k in range(TRIALS)],
         "accept": ACCEPT,
         "final_iter": FINAL_ITER,
