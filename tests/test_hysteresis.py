@@ -15,7 +15,7 @@ from solver import Motion, Structure, run_simplified
 from solver import hysteresis as hy
 
 SETTINGS = settings(
-    max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow], database=None
+    max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow], database=None
 )
 #: sub-step of the refined paths, in units of d_y
 H = 0.01
