@@ -302,6 +302,7 @@ async function drawRatios(s) {
     yaxis: { title: { text: "displacement ratio" } },
     shapes: [{ type: "line", xref: "paper", x0: 0, x1: 1, y0: 1, y1: 1, line: { dash: "dot" } }],
     margin: { t: 40, l: 60, r: 20, b: 50 },
+    height: 380,
   }, { displaylogo: false, responsive: true });
 }
 
@@ -337,6 +338,7 @@ async function drawSpectra(s) {
     xaxis: { title: { text: "T_in (s)" }, type: "log" },
     yaxis: { title: { text: "max displacement (mm)" } },
     margin: { t: 40, l: 60, r: 20, b: 50 },
+    height: 380,
   }, { displaylogo: false, responsive: true });
 }
 
@@ -385,11 +387,11 @@ async function drawHistory(c) {
     $("history-message").textContent = describeError(err);
     return;
   }
-  const names = Object.keys(data.series);
+  const names = Object.keys(data.series).filter((n) => n !== "vel");  // Fig. 7: disp, acc, forces
   // One subplot per unit: displacements together, accelerations together, forces together.
   const units = [...new Set(names.map((n) => data.series[n].unit))];
-  // Velocities and per-wheel series start hidden (click the legend to show them).
-  const hidden = (n) => n === "vel" || /_\d+$/.test(n);
+  // Per-wheel series start hidden (click the legend to show them).
+  const hidden = (n) => /_\d+$/.test(n);
   const traces = names.map((n) => ({
     type: "scatter", mode: "lines", name: n, x: data.t_s, y: data.series[n].values,
     visible: hidden(n) ? "legendonly" : true,
@@ -423,14 +425,29 @@ async function drawPushover() {
     return;
   }
   const traces = Object.entries(data.displacements_mm).map(([name, xs]) => ({
-    type: "scatter", mode: "lines", name, x: xs, y: data.seismic_coefficient,
+    type: "scatter", mode: "lines", name: name + " (pushover)", x: xs, y: data.seismic_coefficient,
   }));
   Plotly.newPlot(box, traces, {
     xaxis: { title: { text: "lateral displacement relative to the rail (mm)" } },
     yaxis: { title: { text: "seismic coefficient (carbody acc. / g)" } },
     margin: { t: 20, l: 70, r: 20, b: 50 },
+    height: 420,
   }, { displaylogo: false, responsive: true });
-  $("pushover-message").textContent = data.note || "";
+  const marks = [];
+  if (data.lateral_stopper_coefficient) marks.push(`lateral stopper at k = ${fmt(data.lateral_stopper_coefficient)}`);
+  if (data.vertical_stopper_coefficient) marks.push(`vertical stopper at k = ${fmt(data.vertical_stopper_coefficient)}`);
+  if (data.note) marks.push(data.note);
+  $("pushover-message").textContent = marks.join("; ");
+  // The cyclic-loading curve (Fig. 5b) on the same axes, dotted.
+  try {
+    const cyc = await api("/vehicle/cyclic");
+    Plotly.addTraces(box, Object.entries(cyc.displacements_mm).map(([name, xs]) => ({
+      type: "scatter", mode: "lines", name: name + " (cyclic)", x: xs, y: cyc.seismic_coefficient,
+      line: { dash: "dot", width: 1 },
+    })));
+  } catch (err) {
+    $("pushover-message").textContent += " (cyclic curve: " + describeError(err) + ")";
+  }
 }
 
 // ---------------------------------------------------------------- wiring
