@@ -25,6 +25,7 @@ expected; no partial motion is ever returned.
 from __future__ import annotations
 
 import hashlib
+import itertools
 import math
 import re
 from pathlib import Path
@@ -107,6 +108,36 @@ def _numbers(line: str, lineno: int) -> list[float]:
     return out
 
 
+def _block(entries: list[tuple[int, str]], limit: int) -> tuple[np.ndarray, np.ndarray]:
+    """All numbers of the data lines ``entries`` (line number, text) and the count per line.
+
+    A fast numpy path parses well-formed files; if it fails, the line-by-line validator finds
+    the offending line (and reads Fortran D exponents or run-together numbers). More than
+    ``limit`` values raise an error naming the line where the limit is passed.
+    """
+    toks = [_SEP.sub(" ", text).split() for _, text in entries]
+    counts = np.fromiter(map(len, toks), dtype=np.int64, count=len(toks))
+    total = np.cumsum(counts)
+    if total.size and total[-1] > limit:
+        k = int(np.searchsorted(total, limit, side="right"))
+        raise ValueError(f"line {entries[k][0]}: more than {limit} values; at most {limit}")
+    try:
+        vals = np.array(list(itertools.chain.from_iterable(toks)), dtype=np.float64)
+        ok = bool(np.all(np.isfinite(vals)))
+    except ValueError:
+        ok = False
+    if not ok:
+        per_line = [_numbers(_SEP.sub(" ", text), ln) for ln, text in entries]
+        counts = np.fromiter(map(len, per_line), dtype=np.int64, count=len(per_line))
+        vals = np.array(list(itertools.chain.from_iterable(per_line)), dtype=np.float64)
+    return vals, counts
+
+
+def _data_lines(lines: list[str], start: int) -> list[tuple[int, str]]:
+    """Non-blank lines from index ``start`` on, with their 1-based line numbers."""
+    return [(i, ln) for i, ln in enumerate(lines[start:], start=start + 1) if ln.strip()]
+
+
 def _finish(
     acc: np.ndarray, dt: float, unit: str, name: str, meta: dict[str, Any], lineno: int
 ) -> Motion:
@@ -151,18 +182,21 @@ def _parse_at2(lines: list[str], name: str, unit: str | None) -> Motion:
         raise ValueError(f"line 4: DT = {m4.group(2)}; expected a time step > 0 s")
     if npts > MAX_SAMPLES:
         raise ValueError(f"line 4: NPTS = {npts}; at most {MAX_SAMPLES} samples are allowed")
-    vals: list[float] = []
-    last = 4
-    for i, line in enumerate(lines[4:], start=5):
-        if not line.strip():
-            continue
-        vals.extend(_numbers(line, i))
-        last = i
-        if len(vals) > npts:
-            raise ValueError(f"line {i}: more values than NPTS = {npts} (line 4)")
-    if len(vals) != npts:
+    entries = _data_lines(lines, 4)
+    last = entries[-1][0] if entries else 4
+    if npts == 0:
+        raise ValueError("line 4: NPTS = 0; expected at least 2 samples")
+    try:
+        vals, counts = _block(entries, npts)
+    except ValueError as exc:
+        if "more than" not in str(exc):
+            raise
         raise ValueError(
-            f"line {last}: file ends after {len(vals)} values; line 4 declares NPTS = {npts}"
+            f"{str(exc).split(':')[0]}: more values than NPTS = {npts} (line 4)"
+        ) from None
+    if vals.size != npts:
+        raise ValueError(
+            f"line {last}: file ends after {vals.size} values; line 4 declares NPTS = {npts}"
         )
     meta = {
         "kind": "record",
@@ -172,7 +206,7 @@ def _parse_at2(lines: list[str], name: str, unit: str | None) -> Motion:
         "event": lines[1].strip(),
         "npts": npts,
     }
-    return _finish(np.array(vals), dt, file_unit, name, meta, last)
+    return _finish(vals, dt, file_unit, name, meta, last)
 
 
 def _parse_knet(lines: list[str], name: str, unit: str | None) -> Motion:
@@ -207,17 +241,10 @@ def _parse_knet(lines: list[str], name: str, unit: str | None) -> Motion:
         raise ValueError(
             f"line 15: expected 'Max. Acc. (gal) <value>', found {head['Max. Acc. (gal)']!r}"
         ) from None
-    vals: list[float] = []
-    last = len(_KNET_HEADER)
-    for i, line in enumerate(lines[len(_KNET_HEADER) :], start=len(_KNET_HEADER) + 1):
-        if not line.strip():
-            continue
-        vals.extend(_numbers(line, i))
-        last = i
-        if len(vals) > MAX_SAMPLES:
-            raise _too_many(i)
-    counts = np.array(vals)
-    acc = counts * scale
+    entries = _data_lines(lines, len(_KNET_HEADER))
+    last = entries[-1][0] if entries else len(_KNET_HEADER)
+    vals, _ = _block(entries, MAX_SAMPLES)
+    acc = vals * scale
     if acc.size:
         acc = acc - acc.mean()
     meta = {
@@ -234,29 +261,27 @@ def _parse_knet(lines: list[str], name: str, unit: str | None) -> Motion:
     return _finish(acc, dt, "gal", name, meta, last)
 
 
-def _rows(lines: list[str]) -> tuple[list[tuple[int, list[float]]], int]:
-    """Numeric rows (line number, values) of a column file; skips comments and one header."""
-    rows: list[tuple[int, list[float]]] = []
+def _rows(lines: list[str]) -> tuple[list[tuple[int, str]], int]:
+    """Data lines (line number, text) of a column file, skipping blank lines, ``#``/``%``
+    comments and one leading header row of names; also the last line number seen."""
+    entries: list[tuple[int, str]] = []
     header_seen = False
     last = 0
-    count = 0
     for i, raw in enumerate(lines, start=1):
         line = raw.strip()
         if not line or line[0] in "#%":
             continue
         last = i
-        try:
-            vals = _numbers(_SEP.sub(" ", line), i)
-        except ValueError:
-            if rows or header_seen or not re.match(r"^[\"']?[A-Za-z_]", line):
-                raise
-            header_seen = True  # one leading row of column names
-            continue
-        rows.append((i, vals))
-        count += len(vals)
-        if count > 2 * MAX_SAMPLES:
-            raise _too_many(i)
-    return rows, last
+        if not entries and not header_seen:
+            try:
+                _numbers(_SEP.sub(" ", line), i)
+            except ValueError:
+                if not re.match(r"^[\"']?[A-Za-z_]", line):
+                    raise
+                header_seen = True  # one leading row of column names
+                continue
+        entries.append((i, line))
+    return entries, last
 
 
 def _parse_two_column(lines: list[str], name: str, dt: float | None, unit: str | None) -> Motion:
@@ -266,15 +291,18 @@ def _parse_two_column(lines: list[str], name: str, dt: float | None, unit: str |
     rows, last = _rows(lines)
     if len(rows) > MAX_SAMPLES:
         raise _too_many(rows[MAX_SAMPLES][0])
-    for i, vals in rows:
-        if len(vals) != 2:
-            raise ValueError(
-                f"line {i}: expected 2 columns (time s, acceleration {unit}), found {len(vals)}"
-            )
+    vals, counts = _block(rows, 2 * MAX_SAMPLES)
+    bad = np.flatnonzero(counts != 2)
+    if bad.size:
+        k = int(bad[0])
+        raise ValueError(
+            f"line {rows[k][0]}: expected 2 columns (time s, acceleration {unit}), "
+            f"found {counts[k]}"
+        )
     if len(rows) < 2:
         raise ValueError(f"line {last}: no samples found; expected rows of time and acceleration")
-    t = np.array([v[0] for _, v in rows])
-    a = np.array([v[1] for _, v in rows])
+    t = vals[0::2]
+    a = vals[1::2]
     steps = np.diff(t)
     step = float(steps[0])
     if not step > 0:
@@ -303,13 +331,11 @@ def _parse_one_column(lines: list[str], name: str, dt: float | None, unit: str |
     if not (math.isfinite(dt) and dt > 0):
         raise ValueError(f"dt: {dt!r} s; the time step must be a finite number > 0 s")
     rows, last = _rows(lines)
-    vals: list[float] = []
-    for i, v in rows:
-        vals.extend(v)
-        if len(vals) > MAX_SAMPLES:
-            raise _too_many(i)
+    if len(rows) > MAX_SAMPLES:
+        raise _too_many(rows[MAX_SAMPLES][0])
+    vals, _ = _block(rows, MAX_SAMPLES)
     meta = {"kind": "record", "source_format": "one-column", "source_unit": u}
-    return _finish(np.array(vals), dt, u, name, meta, last)
+    return _finish(vals, dt, u, name, meta, last)
 
 
 # ---------------------------------------------------------------------------- public API
@@ -325,7 +351,7 @@ def detect(text: str) -> str:
         rows, _ = _rows(lines[:50])
     except ValueError:
         rows = []
-    if rows and all(len(v) == 2 for _, v in rows):
+    if rows and all(len(_SEP.sub(" ", text).split()) == 2 for _, text in rows):
         return "two-column"
     return "one-column"
 

@@ -198,3 +198,15 @@ def test_too_many_samples():
     text = "0\n" * (MAX_SAMPLES + 1)
     with pytest.raises(ValueError, match=r"line 1000001: more than 1000000 samples"):
         records.read_text(text, dt=0.01, unit="gal")
+
+
+def test_at2_fortran_exponents_and_run_together_numbers():
+    text = (
+        "PEER NGA STRONG MOTION DATABASE RECORD\nx\n"
+        "ACCELERATION TIME SERIES IN UNITS OF G\nNPTS=    4, DT=   .0100 SEC\n"
+        "  -.1000000D-02-.2000000E-02\n .3E-02 .4E-02\n"
+    )
+    m = records.read_text(text)
+    np.testing.assert_allclose(m.acc / G, [-0.001, -0.002, 0.003, 0.004])
+    with pytest.raises(ValueError, match=r"line 6: more values than NPTS = 3"):
+        records.read_text(text.replace("NPTS=    4", "NPTS=    3"))
