@@ -407,10 +407,7 @@ def detailed_kernel(
     b_idx,
     b_val,
     b_nnz,
-    d_idx,
-    d_val,
-    d_nnz,
-    d_c,
+    Cmat,
     par,
     eoff,
     P,
@@ -431,13 +428,13 @@ def detailed_kernel(
 
     ``ag`` m/s^2 at steps of ``dt`` s. ``Kinv = K_eff^-1`` (symmetric), ``WT = (Kinv B)^T``,
     ``R = B^T Kinv B`` (symmetric);
-    ``b_*`` / ``d_*``: sparse element and damper vectors (index, value, count per row).
+    ``b_*``: sparse element vectors (index, value, count per row); ``Cmat``: the (symmetric)
+    linear damping matrix.
     ``acc0``: accelerations at t = 0 (relative). The final q and v go to ``q_out``, ``v_out``.
     Writes peaks and energies into ``out`` (layout ``O_*``) and, if ``rec``, the rows of
     :data:`HIST_NAMES` into ``hist``. Allocates its work arrays once, before the loop.
     """
     n = ag.size
-    nd = d_c.size
     a0 = 1.0 / (BETA * dt * dt)
     a1 = GAMMA / (BETA * dt)
     a2 = 1.0 / (BETA * dt)
@@ -453,6 +450,11 @@ def detailed_kernel(
     qb = np.zeros(NDOF)
     tmp = np.zeros(NDOF)
     tmp2 = np.zeros(NDOF)
+    cq = np.zeros(NDOF)
+    cv = np.zeros(NDOF)
+    for j in range(NDOF):
+        for i in range(NDOF):
+            cq[i] += Cmat[j, i] * q[j]
     e = np.zeros(NE)
     en = np.zeros(NE)
     edn = np.zeros(NE)
@@ -510,15 +512,13 @@ def detailed_kernel(
         agi = ag[step]
         # right-hand side b = p + M (a0 q + a2 v + a) + C (a1 q + v)
         for i in range(NDOF):
-            b[i] = fgrav[i] - lat[i] * agi + mass[i] * (a0 * q[i] + a2 * v[i] + acc[i])
-            tmp[i] = a1 * q[i] + v[i]
-        for r in range(nd):
-            x = 0.0
-            for m in range(d_nnz[r]):
-                x += d_val[r, m] * tmp[d_idx[r, m]]
-            x *= d_c[r]
-            for m in range(d_nnz[r]):
-                b[d_idx[r, m]] += d_val[r, m] * x
+            b[i] = (
+                fgrav[i]
+                - lat[i] * agi
+                + mass[i] * (a0 * q[i] + a2 * v[i] + acc[i])
+                + a1 * cq[i]
+                + cv[i]
+            )
         # qb = Kinv b as a sum of rows (Kinv is symmetric): independent lanes, vectorisable
         for i in range(NDOF):
             qb[i] = 0.0
@@ -576,17 +576,21 @@ def detailed_kernel(
             anew = a0 * du - a2 * v[i] - acc[i]
             e_in += -lat[i] * 0.5 * (ag[step - 1] + agi) * du
             tmp[i] = du
-            tmp2[i] = 0.5 * (v[i] + vnew)
+            tmp2[i] = 0.0
             v[i] = vnew
             acc[i] = anew
             q[i] = qn[i]
-        for r in range(nd):
-            x = 0.0
-            y = 0.0
-            for m in range(d_nnz[r]):
-                x += d_val[r, m] * tmp2[d_idx[r, m]]
-                y += d_val[r, m] * tmp[d_idx[r, m]]
-            e_damp += d_c[r] * x * y
+        # C du (C symmetric, row axpy); C q and C v are carried: C v_new = a1 C du - C v
+        for j in range(NDOF):
+            dj = tmp[j]
+            for i in range(NDOF):
+                tmp2[i] += Cmat[j, i] * dj
+        x = 0.0
+        for i in range(NDOF):
+            x += tmp2[i] * tmp[i]
+            cq[i] += tmp2[i]
+            cv[i] = a1 * tmp2[i] - cv[i]
+        e_damp += 0.5 * a1 * x  # (v_n + v_n+1)/2 = a1 du / 2
         for r in range(NE):
             w = 0.5 * (s[r] + sn[r]) * (e[r] - en[r])
             if r == E_STRUCT_:
@@ -773,7 +777,7 @@ class Prepared:
     WT: np.ndarray
     R: np.ndarray
     sparse_b: tuple
-    sparse_d: tuple
+    C: np.ndarray
 
 
 def prepare(model: Model, dt: float) -> Prepared:
@@ -803,7 +807,7 @@ def prepare(model: Model, dt: float) -> Prepared:
         WT=np.ascontiguousarray(W.T),
         R=np.ascontiguousarray(R),
         sparse_b=_sparse_rows(B.T),
-        sparse_d=_sparse_rows(model.dampers),
+        C=np.ascontiguousarray(model.C),
     )
 
 
@@ -828,7 +832,6 @@ def simulate(
     q_end = np.zeros(NDOF)
     v_end = np.zeros(NDOF)
     bi, bv, bn = prep.sparse_b
-    di, dv, dn = prep.sparse_d
     detailed_kernel(
         ag,
         dt,
@@ -842,10 +845,7 @@ def simulate(
         bi,
         bv,
         bn,
-        di,
-        dv,
-        dn,
-        m.damper_c,
+        prep.C,
         m.par,
         prep.eoff,
         m.P_hy,
