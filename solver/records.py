@@ -117,10 +117,7 @@ def _block(entries: list[tuple[int, str]], limit: int) -> tuple[np.ndarray, np.n
     """
     toks = [_SEP.sub(" ", text).split() for _, text in entries]
     counts = np.fromiter(map(len, toks), dtype=np.int64, count=len(toks))
-    total = np.cumsum(counts)
-    if total.size and total[-1] > limit:
-        k = int(np.searchsorted(total, limit, side="right"))
-        raise ValueError(f"line {entries[k][0]}: more than {limit} values; at most {limit}")
+    _check_limit(entries, counts, limit)
     try:
         vals = np.array(list(itertools.chain.from_iterable(toks)), dtype=np.float64)
         ok = bool(np.all(np.isfinite(vals)))
@@ -129,8 +126,16 @@ def _block(entries: list[tuple[int, str]], limit: int) -> tuple[np.ndarray, np.n
     if not ok:
         per_line = [_numbers(_SEP.sub(" ", text), ln) for ln, text in entries]
         counts = np.fromiter(map(len, per_line), dtype=np.int64, count=len(per_line))
+        _check_limit(entries, counts, limit)
         vals = np.array(list(itertools.chain.from_iterable(per_line)), dtype=np.float64)
     return vals, counts
+
+
+def _check_limit(entries: list[tuple[int, str]], counts: np.ndarray, limit: int) -> None:
+    total = np.cumsum(counts)
+    if total.size and total[-1] > limit:
+        k = int(np.searchsorted(total, limit, side="right"))
+        raise ValueError(f"line {entries[k][0]}: more than {limit} values; at most {limit}")
 
 
 def _data_lines(lines: list[str], start: int) -> list[tuple[int, str]]:
