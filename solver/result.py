@@ -79,7 +79,8 @@ class DetailedResult(Result):
     ``acc_carbody_abs``, ``acc_truck_abs``, ``acc_wheelset_abs``, ``flange_force`` and
     ``creep_force_lateral`` (first wheelset, lateral force on it from the rail, N),
     ``rail_lateral_force`` (sum of all wheel-rail lateral forces on the rail, N),
-    ``min_wheel_load_ratio`` and ``wheel_load_ratio_0`` ... ``_7``.
+    ``lateral_stopper_force`` (front truck, N), ``vertical_stopper_force`` (largest of the
+    four, N), ``min_wheel_load_ratio`` and ``wheel_load_ratio_0`` ... ``_7``.
     """
 
     max_rel_disp_carbody_m: float = 0.0

@@ -342,3 +342,11 @@ def test_bad_input():
         d.run_detailed(st, m, vehicle="shinkansen")
     with pytest.raises(ValueError, match="structure"):
         d.run_detailed(None, m)
+
+
+def test_newton_failure_is_reported_as_diverged_not_raised():
+    st = Structure(T_eq=0.5, w_s=18.0)
+    prep = d.prepare(d.assemble(V0, st), 1e-3)
+    r = d.simulate(prep, Motion.sine(0.5, 1000.0).resampled(1e-3), max_iter=1)
+    assert r.status == "diverged"
+    assert r.n_steps < 100
