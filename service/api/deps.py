@@ -10,7 +10,7 @@ from __future__ import annotations
 from collections.abc import Iterator
 from typing import Annotated
 
-from fastapi import Depends, HTTPException, Request, status
+from fastapi import Depends, HTTPException, Path, Request, status
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from sqlalchemy import Engine
 from sqlalchemy.orm import Session
@@ -87,6 +87,13 @@ def current_owner(
 
 
 CurrentOwner = Annotated[str, Depends(current_owner)]
+
+
+#: database ids are 32-bit integers (PostgreSQL ``integer``); larger ones cannot exist
+MAX_ID = 2_147_483_647
+StudyId = Annotated[int, Path(ge=1, le=MAX_ID, description="a study id")]
+CaseId = Annotated[int, Path(ge=1, le=MAX_ID, description="a case id of the study")]
+MotionId = Annotated[int, Path(ge=1, le=MAX_ID, description="a stored motion id")]
 
 
 def not_found(kind: str, ident: object) -> HTTPException:

@@ -17,7 +17,7 @@ from fastapi import APIRouter, File, Form, HTTPException, Query, UploadFile, sta
 from pydantic import BaseModel
 
 from service import queries
-from service.api.deps import CurrentOwner, SessionDep, SettingsDep
+from service.api.deps import CurrentOwner, MotionId, SessionDep, SettingsDep
 
 router = APIRouter(prefix="/motions", tags=["motions"])
 
@@ -192,7 +192,7 @@ def list_motions(
 def get_motion(
     owner: CurrentOwner,
     session: SessionDep,
-    motion_id: int,
+    motion_id: MotionId,
     damping: Annotated[float, Query(ge=0, lt=1, description="critical-damping ratio")] = 0.05,
     periods: Annotated[int, Query(ge=2, le=500, description="number of periods")] = 100,
     t_min: Annotated[float, Query(gt=0, le=100, description="shortest period, s")] = 0.05,

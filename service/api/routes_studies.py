@@ -21,7 +21,15 @@ from pydantic import ValidationError
 from service import queries
 from service.api import schemas, views
 from service.api.cache import results_state
-from service.api.deps import CacheDep, CurrentOwner, SessionDep, SettingsDep
+from service.api.deps import (
+    MAX_ID,
+    CacheDep,
+    CaseId,
+    CurrentOwner,
+    SessionDep,
+    SettingsDep,
+    StudyId,
+)
 from service.study_schema import StudyDefinition
 
 router = APIRouter(prefix="/studies", tags=["studies"])
@@ -32,6 +40,20 @@ ERRORS_404 = {404: {"description": "no such study for this token's owner"}}
 def _submit(session: Any, owner: str, settings: Any, defn: StudyDefinition) -> Any:
     from service import execution, expansion
 
+    records = defn.suites.records
+    if records is not None:
+        for i, mid in enumerate(records.motion_ids):
+            if mid > MAX_ID:  # no stored motion can have it (and the database column is 32-bit)
+                raise HTTPException(
+                    status.HTTP_422_UNPROCESSABLE_CONTENT,
+                    detail=[
+                        {
+                            "loc": ["body", "suites", "records", "motion_ids", i],
+                            "msg": f"no stored motion with id {mid}",
+                            "type": "value_error",
+                        }
+                    ],
+                )
     try:
         study = execution.submit_study(session, owner, defn, broker_url=settings.broker_url)
     except expansion.StudyTooLarge as exc:
@@ -150,13 +172,15 @@ def list_studies(
 
 
 @router.get("/{study_id}", response_model=schemas.StudyDetail, responses=ERRORS_404)
-def get_study(owner: CurrentOwner, session: SessionDep, study_id: int) -> schemas.StudyDetail:
+def get_study(owner: CurrentOwner, session: SessionDep, study_id: StudyId) -> schemas.StudyDetail:
     """Status, counts by outcome, progress, timings and definition of a study."""
     return views.study_detail(queries.study_status(session, owner, study_id, with_definition=True))
 
 
 @router.post("/{study_id}/cancel", response_model=schemas.StudyDetail, responses=ERRORS_404)
-def cancel_study(owner: CurrentOwner, session: SessionDep, study_id: int) -> schemas.StudyDetail:
+def cancel_study(
+    owner: CurrentOwner, session: SessionDep, study_id: StudyId
+) -> schemas.StudyDetail:
     """Cancel a queued or running study: its pending batches will not run (idempotent)."""
     from service import execution
 
@@ -165,7 +189,7 @@ def cancel_study(owner: CurrentOwner, session: SessionDep, study_id: int) -> sch
 
 
 @router.delete("/{study_id}", status_code=status.HTTP_204_NO_CONTENT, responses=ERRORS_404)
-def delete_study(owner: CurrentOwner, session: SessionDep, study_id: int) -> Response:
+def delete_study(owner: CurrentOwner, session: SessionDep, study_id: StudyId) -> Response:
     """Delete a study with its cases and results (a queued or running study is cancelled
     first; batches already running finish and their results are dropped)."""
     from service import execution
@@ -191,7 +215,7 @@ def get_spectra(
     owner: CurrentOwner,
     session: SessionDep,
     cache: CacheDep,
-    study_id: int,
+    study_id: StudyId,
     model: Model | None = None,
     T_eq: Annotated[float | None, _positive("s")] = None,
     w_s: Annotated[float | None, _positive("kN/m")] = None,
@@ -215,7 +239,7 @@ def get_correlation(
     owner: CurrentOwner,
     session: SessionDep,
     cache: CacheDep,
-    study_id: int,
+    study_id: StudyId,
     amplitude: Annotated[float | None, _positive("gal")] = None,
 ) -> schemas.CorrelationAnswer:
     """Correlation of the detailed and simplified spectra on the T_eq × w_s grid, one grid per
@@ -234,7 +258,7 @@ def get_ratios(
     owner: CurrentOwner,
     session: SessionDep,
     cache: CacheDep,
-    study_id: int,
+    study_id: StudyId,
     motion: Annotated[
         str | None,
         Query(max_length=100, description="a wave key (design:L1/G3, record:5) or L1/G3"),
@@ -255,7 +279,7 @@ def get_ratios(
 def list_cases(
     owner: CurrentOwner,
     session: SessionDep,
-    study_id: int,
+    study_id: StudyId,
     model: Model | None = None,
     T_eq: Annotated[float | None, _positive("s")] = None,
     w_s: Annotated[float | None, _positive("kN/m")] = None,
@@ -288,7 +312,7 @@ def list_cases(
 
 @router.get("/{study_id}/cases/{case_id}", response_model=schemas.CaseDetail, responses=ERRORS_404)
 def get_case(
-    owner: CurrentOwner, session: SessionDep, study_id: int, case_id: int
+    owner: CurrentOwner, session: SessionDep, study_id: StudyId, case_id: CaseId
 ) -> schemas.CaseDetail:
     """One case: coordinates, peaks (mm, gal, kN), outcome and the stored result summary."""
     info = queries.get_case(session, owner, study_id, case_id)
@@ -304,8 +328,8 @@ def get_case_history(
     owner: CurrentOwner,
     session: SessionDep,
     settings: SettingsDep,
-    study_id: int,
-    case_id: int,
+    study_id: StudyId,
+    case_id: CaseId,
     max_points: Annotated[int | None, Query(ge=10, le=100_000)] = None,
 ) -> schemas.HistoryAnswer:
     """Time histories of one case, recomputed on demand from its definition (record=True) and
@@ -326,7 +350,7 @@ def get_case_history(
     response_class=StreamingResponse,
     responses={200: {"content": {"text/csv": {}}}, **ERRORS_404},
 )
-def export_csv(owner: CurrentOwner, session: SessionDep, study_id: int) -> StreamingResponse:
+def export_csv(owner: CurrentOwner, session: SessionDep, study_id: StudyId) -> StreamingResponse:
     """Every case of the study as CSV: coordinates, outcome and peaks (mm, kN)."""
     buf = io.StringIO()
     queries.write_cases_csv(session, owner, study_id, buf)
