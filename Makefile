@@ -11,6 +11,9 @@ $(STAMP): pyproject.toml
 	@# OpenSeesPy (dev dependency, used by the verification tests) needs BLAS/LAPACK from Debian.
 	@if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null && ! ldconfig -p | grep -q liblapack.so.3; then \
 		apt-get install -y -q libblas3 liblapack3 >/dev/null || (apt-get update -q >/dev/null && apt-get install -y -q libblas3 liblapack3 >/dev/null); fi
+	@# The dashboard's browser test drives Debian's Chromium headless (playwright downloads no browser).
+	@if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null && ! command -v chromium >/dev/null; then \
+		DEBIAN_FRONTEND=noninteractive apt-get install -y -q chromium >/dev/null || (apt-get update -q >/dev/null && DEBIAN_FRONTEND=noninteractive apt-get install -y -q chromium >/dev/null); fi
 	$(PIP) install -q --upgrade pip
 	$(PIP) install -q -e '.[dev]'
 	@touch $(STAMP)
