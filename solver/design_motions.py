@@ -171,8 +171,9 @@ def target(name: str) -> Target:
 
 
 # ---------------------------------------------------------------------------- generation
-def _integrate(acc: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """Velocity and displacement of a piecewise-linear acceleration (exact), from rest."""
+def integrate(acc: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Velocity (m/s) and displacement (m) of a piecewise-linear acceleration (m/s^2, every
+    ``dt`` s), integrated exactly from rest."""
     v = np.concatenate(([0.0], np.cumsum(0.5 * dt * (acc[1:] + acc[:-1]))))
     inc = v[:-1] * dt + dt * dt * (2.0 * acc[:-1] + acc[1:]) / 6.0
     d = np.concatenate(([0.0], np.cumsum(inc)))
@@ -180,7 +181,7 @@ def _integrate(acc: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _end_values(acc: np.ndarray, dt: float) -> tuple[float, float]:
-    v, d = _integrate(acc, dt)
+    v, d = integrate(acc, dt)
     return float(v[-1]), float(d[-1])
 
 
@@ -205,7 +206,7 @@ class BaselineCorrector:
         self.shapes = np.array(
             [weight * np.polynomial.legendre.Legendre.basis(k)(x) for k in range(BASELINE_TERMS)]
         )
-        vs, us = zip(*(_integrate(s, dt) for s in self.shapes), strict=True)
+        vs, us = zip(*(integrate(s, dt) for s in self.shapes), strict=True)
         self.U = np.array(us)  # K x n: displacement of each shape
         K = BASELINE_TERMS
         a = np.array([[v[-1] for v in vs], [u[-1] for u in us]])  # end constraints
@@ -216,7 +217,7 @@ class BaselineCorrector:
 
     def __call__(self, acc: np.ndarray) -> np.ndarray:
         """The corrected acceleration (m/s^2; a new array)."""
-        v0, u0 = _integrate(acc, self.dt)
+        v0, u0 = integrate(acc, self.dt)
         rhs = np.concatenate((self.U @ u0, [v0[-1], u0[-1]]))
         c = np.linalg.solve(self.kkt, rhs)[:BASELINE_TERMS]
         return acc - c @ self.shapes

@@ -1,7 +1,11 @@
-"""Elastic response spectra by the exact piecewise-linear (Nigam-Jennings) method.
+"""Response spectra: elastic (exact piecewise-linear, Nigam-Jennings) and constant-ductility.
 
 The ground acceleration is taken as linear between samples; for each period the SDOF
-x'' + 2 zeta omega x' + omega^2 x = -ag(t) is advanced exactly from sample to sample.
+x'' + 2 zeta omega x' + omega^2 x = -ag(t) is advanced exactly from sample to sample
+(:func:`elastic`: Sd, Sv, Sa and the pseudo values; :func:`sa_only`: the vectorised Sa-only
+fast path used by spectral matching). :func:`constant_ductility` gives the required yield
+seismic coefficient of the structure SDOF (standard, bilinear or linear rules) for a target
+ductility, by bisection on the yield strength.
 """
 
 from __future__ import annotations
@@ -12,6 +16,8 @@ from typing import Any
 
 import numpy as np
 from numba import njit
+
+from solver.units import G
 
 
 @dataclass(frozen=True)
@@ -141,10 +147,7 @@ class InelasticSpectrum:
     @property
     def yield_acc_gal(self) -> np.ndarray:
         """Required yield acceleration k_hy g, gal."""
-        return self.k_hy * G_STD * 100.0
-
-
-G_STD = 9.80665  # m/s^2 (solver.units.G; repeated here to keep this module import-light)
+        return self.k_hy * G * 100.0
 
 
 def _peak_disp(ag, dt, omega, zeta, k, kind, k_hmax_ratio):
@@ -153,7 +156,7 @@ def _peak_disp(ag, dt, omega, zeta, k, kind, k_hmax_ratio):
     from solver.simplified import MAX_ITER, TOL, sdof_kernel
 
     K1 = omega * omega
-    P = hy.make_params(kind, K1, k * G_STD, k_hmax_ratio * k * G_STD, k2_ratio=0.1, k3_ratio=1e-3)
+    P = hy.make_params(kind, K1, k * G, k_hmax_ratio * k * G, k2_ratio=0.1, k3_ratio=1e-3)
     out = sdof_kernel(ag, dt, 1.0, 2.0 * zeta * omega, P, TOL, MAX_ITER, False, np.zeros((5, 0)))
     if out[0] != 0:
         raise RuntimeError(f"SDOF did not converge (T = {2 * math.pi / omega:.3g} s, k = {k:.3g})")
@@ -207,11 +210,11 @@ def constant_ductility(
         ag = ag0 if h == dt else np.interp(np.arange(n) * h, t_in, ag0)
         w = 2.0 * math.pi / T
         u_el = _peak_disp(ag, h, w, damping, 1.0, "linear", 1.0)
-        ke = w * w * u_el / G_STD
+        ke = w * w * u_el / G
         ke_out[j] = ke
 
         def mu_of(k, ag=ag, h=h, w=w):
-            return _peak_disp(ag, h, w, damping, k, hysteresis, k_hmax_ratio) * w * w / (k * G_STD)
+            return _peak_disp(ag, h, w, damping, k, hysteresis, k_hmax_ratio) * w * w / (k * G)
 
         if hysteresis == "linear" or mu <= 1.0:
             k, m_k = ke / mu, mu
@@ -233,7 +236,7 @@ def constant_ductility(
             k, m_k = lo, m_lo
         k_out[j] = k
         a_out[j] = m_k
-        d_out[j] = m_k * k * G_STD / (w * w)
+        d_out[j] = m_k * k * G / (w * w)
     return InelasticSpectrum(ps, mu, float(damping), hysteresis, k_out, d_out, a_out, ke_out)
 
 
@@ -301,7 +304,9 @@ def _sa_kernel(ag, dt, periods, zeta, coef, state, sa):
         sa[j] = max(hi[j], -lo[j])
 
 
-def sa_only(acc_m_s2: np.ndarray, dt: float, periods: np.ndarray, damping: float = 0.05):
+def sa_only(
+    acc_m_s2: np.ndarray, dt: float, periods: np.ndarray, damping: float = 0.05
+) -> np.ndarray:
     """Absolute-acceleration spectrum Sa (m/s^2) only: the fast path of :func:`elastic`.
 
     No input checks beyond what numpy does (for inner loops such as spectral matching);

@@ -95,7 +95,7 @@ def test_durations_pga_and_baseline(suite):
         assert m.meta["d5_95_s"] == pytest.approx(d)
         assert m.meta["pga_gal"] == pytest.approx(m.pga_gal)
         assert 0.6 <= m.pga_gal / m.meta["target_pga_gal"] <= 1.6, name
-        v, u = dm._integrate(m.acc, m.dt)
+        v, u = dm.integrate(m.acc, m.dt)
         assert abs(v[-1]) < 1e-9 and abs(u[-1]) < 1e-9, name  # final velocity/displacement zero
         # no drift: the displacement oscillates about zero (the mean over the last 20 % of the
         # record, where long-period waves still ring, is small against the peak)
