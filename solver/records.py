@@ -170,7 +170,12 @@ def _parse_at2(lines: list[str], name: str, unit: str | None) -> Motion:
         raise ValueError(
             f"line 3: expected 'ACCELERATION TIME SERIES IN UNITS OF G', found {lines[2].strip()!r}"
         )
-    file_unit = normalize_unit(m.group(1).rstrip(".,"))
+    try:
+        file_unit = normalize_unit(m.group(1).rstrip(".,"))
+    except ValueError:
+        raise ValueError(
+            f"line 3: unknown acceleration unit {m.group(1)!r}; expected G or CM/S/S"
+        ) from None
     if unit is not None and normalize_unit(unit) != file_unit:
         raise ValueError(f"unit: {unit!r} given, but line 3 of the .AT2 file says {m.group(1)}")
     m4 = re.search(r"NPTS\s*=\s*(\d+)\s*,?\s*DT\s*=\s*([-+0-9.EeDd]+)", lines[3], re.I)

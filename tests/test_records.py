@@ -80,6 +80,9 @@ def test_at2_wrong_units_line(shared_data):
     lines[2] = "VELOCITY TIME SERIES IN UNITS OF CM/S"
     with pytest.raises(ValueError, match="line 3: expected 'ACCELERATION"):
         records.read_text("\n".join(lines), format="at2")
+    lines[2] = "ACCELERATION TIME SERIES IN UNITS OF FURLONG/FORTNIGHT2"
+    with pytest.raises(ValueError, match="line 3: unknown acceleration unit 'FURLONG"):
+        records.read_text("\n".join(lines))
 
 
 def test_at2_count_mismatch_and_nan(shared_data):
