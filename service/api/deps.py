@@ -37,7 +37,11 @@ def get_engine(request: Request) -> Engine:
 
 
 def get_session(request: Request) -> Iterator[Session]:
-    """A session for one request: committed when the route returns, rolled back on an error."""
+    """A session for one request: committed when the route returns, rolled back on an error.
+
+    Routes that write commit themselves before answering (the exit code of a dependency may run
+    after the response is sent, and a client may use what it was told at once).
+    """
     session: Session = request.app.state.sessionmaker()
     try:
         yield session
@@ -83,6 +87,8 @@ def current_owner(
     owner = auth.owner_for_token(session, token)
     if owner is None:
         raise unauthorized("invalid bearer token")
+    if session.dirty:
+        session.commit()  # last_used_at: committed now, not when the request's session closes
     return owner
 
 

@@ -173,6 +173,7 @@ async def upload_motion(
         source_format=str(motion.meta.get("source_format") or format or "") or None,
         meta=meta,
     )
+    session.commit()
     return _out(row)
 
 
