@@ -35,6 +35,18 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+#: numba options of the state kernels: cached, and compiled without reference counting where
+#: numba offers it (they never allocate; the atomic refcount updates numba otherwise emits
+#: around their array arguments cost ~30 % of a solver step)
+_KERNEL: dict[str, bool] = {"cache": True}
+try:
+    from numba.core.cpu import CPUTargetOptions
+
+    if hasattr(CPUTargetOptions, "_nrt"):
+        _KERNEL["_nrt"] = False
+except ImportError:  # pragma: no cover - numba internals moved: plain cached njit
+    pass
+
 LINEAR, BILINEAR, STANDARD = 0, 1, 2
 CODES = {"linear": LINEAR, "bilinear": BILINEAR, "standard": STANDARD}
 
@@ -71,7 +83,7 @@ def make_params(
     return P
 
 
-@njit(cache=True)
+@njit(**_KERNEL)
 def init_state(P: np.ndarray, S: np.ndarray) -> None:
     """Virgin state: at rest, peaks at the yield points, no unloading point."""
     S[:] = 0.0
@@ -86,7 +98,7 @@ def init_state(P: np.ndarray, S: np.ndarray) -> None:
     S[S_K] = P[P_K1]
 
 
-@njit(cache=True)
+@njit(**_KERNEL)
 def _skeleton(K1, K2, K3, dy, fy, dm, fm, x):
     """Skeleton force and tangent at x >= 0 from scalar parameters (no array argument)."""
     if x <= dy:
@@ -96,13 +108,13 @@ def _skeleton(K1, K2, K3, dy, fy, dm, fm, x):
     return fm + K3 * (x - dm), K3
 
 
-@njit(cache=True)
+@njit(**_KERNEL)
 def skeleton(P: np.ndarray, x: float) -> tuple[float, float]:
     """Skeleton force (N) and tangent (N/m) at displacement magnitude x >= 0 (m)."""
     return _skeleton(P[P_K1], P[P_K2], P[P_K3], P[P_DY], P[P_FY], P[P_DM], P[P_FM], x)
 
 
-@njit(cache=True)
+@njit(**_KERNEL)
 def _walk(K1, K2, K3, dy, fy, dm, fm, alpha, d, f, dP, fP, dU, fU, dO, d_new):
     """Standard rule, canonical frame: move from (d, f) to d_new > d (see module docstring).
 
@@ -147,7 +159,7 @@ def _walk(K1, K2, K3, dy, fy, dm, fm, alpha, d, f, dP, fP, dU, fU, dO, d_new):
     return fs, ks, d_new, fs, d_new, fs
 
 
-@njit(cache=True)
+@njit(**_KERNEL)
 def trial(P: np.ndarray, S: np.ndarray, T: np.ndarray, d_new: float) -> tuple[float, float]:
     """Force (N) and tangent (N/m) at displacement d_new (m) from committed state S.
 
@@ -250,7 +262,7 @@ def trial(P: np.ndarray, S: np.ndarray, T: np.ndarray, d_new: float) -> tuple[fl
     return f_new, k
 
 
-@njit(cache=True)
+@njit(**_KERNEL)
 def commit(S: np.ndarray, T: np.ndarray) -> None:
     """Accept the trial state: S <- T."""
     for i in range(NSTATE):
