@@ -31,8 +31,6 @@ class ApiSettings(Settings):
     max_upload_bytes: int = Field(default=20 * 1024 * 1024, ge=1024)
     #: most points a recomputed time history returns (decimated beyond)
     history_max_points: int = Field(default=5000, ge=10, le=100_000)
-    #: largest page of a list endpoint
-    max_page_size: int = Field(default=500, ge=1)
 
 
 def railquake_version() -> str:
