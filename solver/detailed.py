@@ -211,11 +211,14 @@ def assemble(
     dampers: list[np.ndarray] = []
     damper_c: list[float] = []
 
+    springs: list[np.ndarray] = []
+    spring_k: list[float] = []
+
     def spring(vec, k=0.0, c=0.0):
         if k:
-            K[:, :] += k * np.outer(vec, vec)
+            springs.append(vec)
+            spring_k.append(k)
         if c:
-            C[:, :] += c * np.outer(vec, vec)
             dampers.append(vec)
             damper_c.append(c)
 
@@ -295,6 +298,10 @@ def assemble(
         vec = np.zeros(NDOF)
         vec[S_DOF] = 1.0
         spring(vec, c=c_s)
+    Vk = np.array(springs)
+    K[:, :] = Vk.T @ (np.array(spring_k)[:, None] * Vk)
+    Vc = np.array(dampers)
+    C[:, :] = Vc.T @ (np.array(damper_c)[:, None] * Vc)
     Q0 = v.static_wheel_load
     Gh = v.hertz_G
     d0 = Gh * Q0 ** (2.0 / 3.0)
@@ -354,7 +361,7 @@ def _forces(model: Model, e: np.ndarray, ed: np.ndarray, eoff: np.ndarray):
 
 
 def static_equilibrium(model: Model, tol: float = 1e-10, max_iter: int = 50):
-    """Static state under gravity (Newton on the full system).
+    """Static state under gravity (Newton on the full system, residual <= tol x car weight).
 
     Returns (q (32,) m/rad, e (NE,), aux): the DOFs, the element coordinates and the contact
     outputs (``aux[A_Q:A_Q+8]`` = wheel loads, N). Raises RuntimeError if it does not converge.
@@ -363,10 +370,11 @@ def static_equilibrium(model: Model, tol: float = 1e-10, max_iter: int = 50):
     kh0 = model.par[ct.C_KH0]
     Kt0 = model.K
     # statically the car may drift laterally on the rails (creep only acts on velocities):
-    # a unit lateral regularisation does not change the (vertical) equilibrium
-    reg = np.zeros(NDOF)
-    for i in LAT_DOFS:
-        reg[i] = 1.0
+    # the Newton matrix gets stiff lateral and yaw wheel-rail springs; gravity loads the
+    # symmetric car with no lateral force, so they do not change the equilibrium
+    kreg = np.zeros(NE)
+    kreg[ct.E_LAT : ct.E_LAT + 4] = 1e8
+    kreg[ct.E_YAW : ct.E_YAW + 4] = 1e8
     eoff = np.zeros(NE)
     zeros = np.zeros(NE)
     q = np.zeros(NDOF)
@@ -381,15 +389,14 @@ def static_equilibrium(model: Model, tol: float = 1e-10, max_iter: int = 50):
             Q = aux[ct.A_Q + i]
             kt[i] = 1.5 * Q / d if (d > 0 and Q > 0 and not model.linear_contact) else kh0
         kt[ct.E_STRUCT] = model.P_hy[hy.P_K1]
-        Kt = Kt0 + (B * kt) @ B.T + np.diag(reg)
+        Kt = Kt0 + (B * (kt + kreg)) @ B.T
+        if np.max(np.abs(r)) <= tol * model.vehicle.total_weight:
+            break
         dq = np.linalg.solve(Kt, r)
         q = q + dq
-        if np.max(np.abs(dq)) < tol:
-            e = B.T @ q
-            eoff[ct.E_LSTOP :] = e[ct.E_LSTOP :]
-            s, aux = _forces(model, e, zeros, eoff)
-            return q, e, aux
-    raise RuntimeError("static equilibrium of the vehicle did not converge")
+    else:
+        raise RuntimeError("static equilibrium of the vehicle did not converge")
+    return q, e, aux
 
 
 # ----------------------------------------------------------------------------- kernel
