@@ -105,3 +105,15 @@ def test_heavy_deck_1000gal_simplified_and_detailed_within_10_percent(T_eq, T_in
     simp = run_simplified(st, m)
     assert det.status in ("ok", "wheel_unloaded")
     assert abs(simp.max_disp_m / det.max_disp_m - 1.0) < 0.10
+
+
+def test_fig7_orderings_of_structure_displacement(light):
+    # paper Fig. 7: simplified > detailed in (a) 200 gal and (c) 1000 gal at T_in = T_eq,
+    # detailed > simplified in (b) 200 gal at T_in = 1.3 s
+    st = Structure(T_eq=0.5, w_s=18.0)
+    for (a, T), det in light.items():
+        simp = run_simplified(st, Motion.sine(T, a))
+        if T == 0.5:
+            assert simp.max_disp_m > det.max_disp_m
+        else:
+            assert det.max_disp_m > simp.max_disp_m
