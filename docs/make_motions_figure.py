@@ -2,11 +2,13 @@
 
 Run ``.venv/bin/python docs/make_motions_figure.py`` (uses the motion cache; set
 ``RAILQUAKE_CACHE_DIR`` to use another). Also prints, per motion, the PGA, the 5-95 % duration
-and the max misfit over 0.1-3 s, and the suite's worst misfit.
+and the max misfit over 0.1-3 s, the suite's worst misfit and the time taken (generation time
+if the cache directory is empty, e.g. ``RAILQUAKE_CACHE_DIR=$(mktemp -d)``).
 """
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import matplotlib
@@ -25,7 +27,11 @@ PERIODS = np.geomspace(0.02, 5.0, 400)
 
 def main() -> None:
     """Draw the grid (3 levels x 8 ground classes) and print the figures."""
+    cached = sum(dm._cache_path(n).is_file() for n in dm.NAMES)
+    dm.generate("L2-II/G1")  # compile the numba kernels outside the timing
+    t0 = time.perf_counter()
     suite = dm.design_suite()
+    elapsed = time.perf_counter() - t0
     fig, axes = plt.subplots(3, 8, figsize=(22, 9), sharex=True, layout="constrained")
     worst = 0.0
     for r, level in enumerate(dm.LEVELS):
@@ -61,6 +67,8 @@ def main() -> None:
     )
     fig.savefig(OUT, dpi=80)
     print(f"worst misfit over 0.1-3 s: {100 * worst:.1f} %  -> {OUT}")
+    how = "generated" if cached == 0 else f"loaded ({cached} of 24 from the cache)"
+    print(f"24 motions {how} in {elapsed:.2f} s (cache: {dm.cache_dir()})")
 
 
 if __name__ == "__main__":

@@ -54,7 +54,7 @@ NAMES = tuple(f"{lv}/{g}" for lv in LEVELS for g in GROUNDS)
 DT = 0.01  # s, sample interval of the generated motions
 DAMPING = 0.05
 #: matching band (s): wider than the 0.1-3 s acceptance band so its ends are not edge points
-MATCH_PERIODS = np.geomspace(0.04, 5.0, 110)
+MATCH_PERIODS = np.geomspace(0.04, 5.0, 150)
 TOLERANCE = 0.05  # target relative misfit over the matching band
 MAX_ITER = 35
 FINAL_ITER = 10  # the last iterations use the weaker envelope step
