@@ -10,6 +10,7 @@ from __future__ import annotations
 import time
 
 import httpx
+import numpy as np
 
 pytest_plugins = ["api_fixtures"]
 
@@ -35,7 +36,15 @@ def test_dashboard_shows_correlation_heatmaps(api_stack, chromium_path, tmp_path
     token = api_stack.token("erin", name="browser")
     headers = {"Authorization": f"Bearer {token}"}
     with httpx.Client(base_url=api_stack.base_url, headers=headers, timeout=60) as client:
-        r = client.post("/studies", json=STUDY)
+        t = np.arange(0.0, 3.0, 0.01)
+        text = "\n".join(f"{x:.2f} {120 * np.sin(2 * np.pi * x):.4f}" for x in t)
+        r = client.post("/motions", files={"file": ("w.txt", text.encode())}, data={"unit": "gal"})
+        assert r.status_code == 201, r.text
+        study = {
+            **STUDY,
+            "suites": {**STUDY["suites"], "records": {"motion_ids": [r.json()["id"]]}},
+        }
+        r = client.post("/studies", json=study)
         assert r.status_code == 201, r.text
         sid = r.json()["id"]
         deadline = time.monotonic() + 90
@@ -72,6 +81,9 @@ def test_dashboard_shows_correlation_heatmaps(api_stack, chromium_path, tmp_path
             page.locator("#spectra-plot .scatterlayer .trace").first.wait_for(timeout=10_000)
             assert page.locator("#spectra-plot .scatterlayer .trace").count() == 2
             assert page.locator("#cases-body tr").count() > 0
+            # the displacement-ratio chart of the record: one line per T_eq
+            page.locator("#ratio-plot .scatterlayer .trace").first.wait_for(timeout=10_000)
+            assert page.locator("#ratio-plot .scatterlayer .trace").count() == 2
             assert "done" in page.inner_text("#study-status")
             # a case's time histories (recomputed by the API) and the vehicle's static curves
             page.locator("#cases-body tr").first.click()
@@ -83,6 +95,25 @@ def test_dashboard_shows_correlation_heatmaps(api_stack, chromium_path, tmp_path
                 timeout=60_000,
             )
             assert "wheel load reaches zero" in page.inner_text("#pushover-message")
+            page.screenshot(path=str(tmp_path / "study.png"), full_page=True)
+            # the form that submits a study file
+            toml = tmp_path / "small.toml"
+            toml.write_text(
+                'name = "from-the-form"\n[structure]\nT_eq = [0.5]\nw_s = [35]\n'
+                "[suites.sine]\nperiods = [0.5]\namplitudes_gal = [50]\ncycles = 2\n"
+                "free_vibration_s = 0.5\n"
+            )
+            page.set_input_files("#submit-file", str(toml))
+            page.click("#submit-button")
+            page.wait_for_function(
+                "document.getElementById('submit-result').textContent.includes('created')",
+                timeout=15_000,
+            )
+            assert "1 cases" in page.inner_text("#submit-result")
+            page.wait_for_function(
+                "document.getElementById('study-title').textContent.includes('from-the-form')",
+                timeout=15_000,
+            )
             page.screenshot(path=str(tmp_path / "dashboard.png"), full_page=True)
             assert (tmp_path / "dashboard.png").stat().st_size > 10_000
             assert not errors, errors
