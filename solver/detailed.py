@@ -960,11 +960,12 @@ def run_detailed(
 def linearized_matrices(
     vehicle: Vehicle | None = None, structure: Structure | None = None
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """M, C, K (32 x 32; K not symmetric) of the model linearised at the static state.
+    """M, C, K (32 x 32, or 31 x 31 with the rails fixed; K not symmetric) of the model
+    linearised at the static state.
 
     Contacts: Hertz by its static tangent, creep linear (Kalker, lateral and longitudinal with
     the conicity coupling), no flange contact, stoppers open; the structure by K1 and its
-    dashpot (``structure=None``: the rail fixed, the structure DOF a unit mass on 1e12 N/m).
+    dashpot (``structure=None``: the rails fixed and the structure DOF removed).
     """
     vehicle = Vehicle.shinkansen() if vehicle is None else vehicle
     m = assemble(vehicle, structure)
@@ -983,8 +984,11 @@ def linearized_matrices(
         K += -2.0 * f22 * np.outer(by, bp)
         C += 2.0 * b0**2 * f11 / V * np.outer(bp, bp)
         K += 2.0 * b0 * f11 * lam / r0 * np.outer(bp, by)
+    M = np.diag(m.mass)
+    if structure is None:  # rails fixed: the 31 DOFs of the car only
+        return M[:S_DOF, :S_DOF], C[:S_DOF, :S_DOF], K[:S_DOF, :S_DOF]
     K[S_DOF, S_DOF] += m.P_hy[hy.P_K1]
-    return np.diag(m.mass), C, K
+    return M, C, K
 
 
 def modes(
