@@ -11,8 +11,10 @@ fixed seed) run through
 * ``opensees-batch``: the same model but one ``analyze(n)`` call (no peak tracking: a lower
   bound on OpenSees' time).
 
-Prints steps per second for each (median of the repeats) and the ratios to OpenSees.
-Usage: ``.venv/bin/python bench/bench_sdof.py [--cases 20] [--repeats 5]``.
+Prints steps per second for each (median of the repeats, measured as CPU time of this
+process so that other load on a shared machine matters less; wall clock alongside) and the
+ratios to OpenSees.
+Usage: ``.venv/bin/python bench/bench_sdof.py [--cases 20] [--repeats 9]``.
 """
 
 from __future__ import annotations
@@ -122,7 +124,7 @@ def run_opensees_batch(ops, s: Structure, ag: np.ndarray) -> float:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cases", type=int, default=20)
-    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--repeats", type=int, default=9)
     args = ap.parse_args()
     import openseespy.opensees as ops
 
@@ -157,22 +159,32 @@ def main() -> None:
         peaks_o = os_loop()
         os_batch()
         public()
-        times: dict[str, list[float]] = {k: [] for k in methods}
+        times: dict[str, list[float]] = {k: [] for k in methods}  # CPU time, s
+        walls: dict[str, list[float]] = {k: [] for k in methods}  # wall-clock time, s
         for _ in range(args.repeats):  # interleaved, so load changes hit every method alike
             for name, fn in methods.items():
-                t0 = time.perf_counter()
+                w0 = time.perf_counter()
+                t0 = time.process_time()
                 fn()
-                times[name].append(time.perf_counter() - t0)
+                times[name].append(time.process_time() - t0)
+                walls[name].append(time.perf_counter() - w0)
         ops.wipe()
     err = float(np.max(np.abs(np.array(peaks_k) / np.array(peaks_o) - 1)))
     rate = {k: steps / statistics.median(v) for k, v in times.items()}
+    wall = {k: steps / statistics.median(v) for k, v in walls.items()}
     print(f"{args.cases} bilinear cases, {steps} steps, dt = {DT} s, {args.repeats} repeats")
     print(f"max |peak kernel / peak OpenSees - 1| = {err:.1e}")
+    print("steps per second, median of the repeats (CPU time of this process; wall clock):")
     for name, r in rate.items():
-        print(f"{name:>15}: {r / 1e6:8.3f} M steps/s")
+        print(f"{name:>15}: {r / 1e6:8.3f} M steps/s   (wall {wall[name] / 1e6:8.3f} M steps/s)")
     for fast in ("kernel", "run_simplified"):
         for slow in ("opensees-loop", "opensees-batch"):
-            print(f"ratio {fast} / {slow}: {rate[fast] / rate[slow]:6.1f}x")
+            per_repeat = [b / a for a, b in zip(times[fast], times[slow], strict=True)]
+            print(
+                f"ratio {fast} / {slow}: {rate[fast] / rate[slow]:6.1f}x"
+                f" (median of per-repeat ratios {statistics.median(per_repeat):6.1f}x,"
+                f" range {min(per_repeat):.0f}-{max(per_repeat):.0f}x)"
+            )
 
 
 if __name__ == "__main__":
