@@ -318,9 +318,12 @@ def run_batch(
                 f"study {study_id} was created by railquake {study.railquake_version}; this worker "
                 f"runs {version}; refusing to mix results across versions"
             )
-            study.status = "failed"
-            study.error = msg
-            study.finished_at = utcnow()
+            s.execute(
+                update(Study)
+                .where(Study.id == study_id)
+                .values(status="failed", error=msg, finished_at=utcnow())
+                .execution_options(synchronize_session=False)
+            )
             mismatch = msg
     if mismatch:  # raised after the block, so that the failed status is committed
         raise VersionMismatch(mismatch)
@@ -351,8 +354,12 @@ def run_batch(
             for m in s.scalars(select(MotionRow).where(MotionRow.id.in_(record_ids))):
                 records[m.id] = motion_from_row(m)
         if study.status == "queued":
-            study.status = "running"
-            study.started_at = study.started_at or utcnow()
+            s.execute(
+                update(Study)
+                .where(Study.id == study_id, Study.status == "queued")
+                .values(status="running", started_at=func.coalesce(Study.started_at, utcnow()))
+                .execution_options(synchronize_session=False)
+            )
     report.n_cases = len(rows)
 
     def _record(mid: int) -> Any:

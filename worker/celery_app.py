@@ -15,6 +15,7 @@ writes) but wasteful: keep the timeout well above a batch's duration (~1 s by de
 from __future__ import annotations
 
 from celery import Celery
+from celery.signals import worker_process_init
 
 from service.settings import get_settings
 
@@ -57,6 +58,14 @@ def get_app(broker_url: str | None = None) -> Celery:
     if url not in _apps:
         _apps[url] = make_app(url)
     return _apps[url]
+
+
+@worker_process_init.connect
+def _forget_parent_engines(**_kwargs: object) -> None:
+    """A forked pool process must not share the parent's database connections."""
+    from service import db
+
+    db.dispose_engines(close=False)
 
 
 app = get_app()

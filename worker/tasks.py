@@ -12,7 +12,7 @@ import dataclasses
 import logging
 from typing import Any
 
-from celery import Celery
+from celery import Celery, Task
 from sqlalchemy.exc import OperationalError
 
 from worker.batch import BatchError, run_batch
@@ -20,13 +20,34 @@ from worker.batch import BatchError, run_batch
 log = logging.getLogger("railquake.worker")
 
 
-def run_batch_task(study_id: int, batch: int, definition_hash: str | None = None) -> dict[str, Any]:
-    """Body of the task: run one batch against this worker's database; return its report."""
+UNEXPECTED_RETRIES = 2
+
+
+def run_batch_task(
+    task: Task, study_id: int, batch: int, definition_hash: str | None = None
+) -> dict[str, Any]:
+    """Body of the task: run one batch against this worker's database; return its report.
+
+    An unexpected exception is retried :data:`UNEXPECTED_RETRIES` times, then the study is
+    marked failed with the error (so that it never waits forever for a lost batch).
+    """
     try:
         rep = run_batch(int(study_id), int(batch), None, definition_hash)
     except BatchError as exc:
         log.error("study %s batch %s: %s", study_id, batch, exc)
         return {"study_id": study_id, "batch": batch, "error": str(exc)}
+    except OperationalError:
+        raise  # autoretry_for
+    except Exception as exc:
+        if task.request.retries < UNEXPECTED_RETRIES:
+            raise task.retry(exc=exc, countdown=1 + task.request.retries) from exc
+        from service.db import session_factory
+        from worker.batch import _fail_study
+
+        msg = f"batch {batch}: {type(exc).__name__}: {exc}"
+        log.exception("study %s %s", study_id, msg)
+        _fail_study(session_factory(), int(study_id), msg)
+        raise
     log.info(
         "study %s batch %s: %d cases computed, %.2f s solver, %.2f s wall%s",
         study_id, batch, rep.n_computed, rep.solver_s, rep.wall_s,
@@ -47,4 +68,5 @@ def register(app: Celery) -> None:
         retry_jitter=True,
         max_retries=8,
         ignore_result=True,
+        bind=True,
     )(run_batch_task)

@@ -1,0 +1,170 @@
+"""The local executor end to end on SQLite: numbers identical to direct solver calls, a process
+pool with several writers, progress, cancel, a failing case, and detailed cases when available."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import pytest
+from sqlalchemy import func, select
+
+import solver
+from service import db, execution, queries
+from service.models import ResultRow
+from service.settings import get_settings
+from service.study_schema import parse_definition
+from worker import batch as wb
+from worker import local
+
+
+def definition(**over):  # type: ignore[no-untyped-def]
+    d = {
+        "name": "local",
+        "structure": {"T_eq": [0.5, 1.5], "w_s": [18, 350], "hysteresis": "standard"},
+        "suites": {"sine": {"periods": {"start": 0.3, "stop": 3.0, "count": 6},
+                            "amplitudes_gal": [200, 1000]}},
+    }  # fmt: skip
+    d.update(over)
+    return parse_definition(d)
+
+
+def stored_peaks(url: str, sid: int) -> dict[tuple, tuple[float, str]]:
+    with db.session_factory(url)() as s:
+        cases, _ = queries.list_cases(s, get_settings().local_owner, sid, limit=10_000)
+    return {
+        (c.model, c.T_eq, c.w_s, c.wave, c.amplitude_gal, c.period_s): (
+            c.result["max_disp_m"],
+            c.result["status"],
+        )
+        for c in cases
+    }
+
+
+def test_pool_results_equal_direct_solver_calls(rq_env, sqlite_url):
+    rq_env(batch_target_seconds=0.05, batch_min_seconds=0.01)  # many batches, several writers
+    owner = get_settings().local_owner
+    defn = definition()
+    with db.session_factory(sqlite_url)() as s:
+        study = execution.create_study(s, owner, defn)
+    assert study.n_batches >= 4
+    seen: list[int] = []
+    rep = execution.run_local(
+        study.id, workers=2, db_url=sqlite_url, on_progress=lambda k, n: seen.append(k)
+    )
+    assert rep.status == "done" and rep.n_computed == study.n_cases == 48
+    assert seen == sorted(seen) and seen[-1] == 48
+    peaks = stored_peaks(sqlite_url, study.id)
+    assert len(peaks) == 48
+    for (_model, T, w, _wave, amp, period), (d, status) in peaks.items():
+        ref = solver.run_simplified(solver.Structure(T, w), solver.Motion.sine(period, amp))
+        assert d == ref.max_disp_m and status == ref.status  # bit-identical
+    # running it again changes nothing
+    again = execution.run_local(study.id, workers=2, db_url=sqlite_url)
+    assert again.n_computed == 0 and stored_peaks(sqlite_url, study.id) == peaks
+
+
+def test_inline_equals_pool_and_solver_dt_is_used(rq_env, sqlite_url):
+    owner = get_settings().local_owner
+    defn = definition(solver={"dt": 0.002}, structure={"T_eq": [1.0], "w_s": [100]})
+    with db.session_factory(sqlite_url)() as s:
+        a = execution.create_study(s, owner, defn)
+        b = execution.create_study(s, owner, defn)
+    execution.run_local(a.id, db_url=sqlite_url, inline=True)
+    execution.run_local(b.id, workers=2, db_url=sqlite_url)
+    pa, pb = stored_peaks(sqlite_url, a.id), stored_peaks(sqlite_url, b.id)
+    assert pa == pb and len(pa) == 12
+    with db.session_factory(sqlite_url)() as s:
+        dts = set(s.scalars(select(ResultRow.dt).where(ResultRow.study_id == a.id)))
+    assert dts == {0.002}
+
+
+def test_cancel_stops_pending_batches(rq_env, sqlite_url):
+    rq_env(batch_target_seconds=0.05, batch_min_seconds=0.01)
+    owner = get_settings().local_owner
+    defn = definition(
+        structure={"T_eq": [0.5, 1.0, 1.5, 2.0], "w_s": [18, 100, 350]},
+        suites={"sine": {"periods": {"count": 40}, "amplitudes_gal": [200]}},
+    )
+    with db.session_factory(sqlite_url)() as s:
+        study = execution.create_study(s, owner, defn)
+    sid, n = study.id, study.n_cases
+    assert study.n_batches >= 10
+    cancelled = threading.Event()
+
+    def cancel_soon(k: int, _n: int) -> None:
+        if k > 0 and not cancelled.is_set():
+            with db.session_factory(sqlite_url)() as s:
+                execution.cancel_study(s, owner, sid)
+            cancelled.set()
+
+    rep = execution.run_local(sid, workers=1, db_url=sqlite_url, on_progress=cancel_soon)
+    assert rep.cancelled and rep.status == "cancelled"
+    with db.session_factory(sqlite_url)() as s:
+        done = s.scalar(select(func.count()).where(ResultRow.study_id == sid))
+        assert 0 < done < n
+        time.sleep(0.3)
+        assert s.scalar(select(func.count()).where(ResultRow.study_id == sid)) == done
+    # a later run resumes it: only the missing cases are computed
+    rep = execution.run_local(sid, workers=2, db_url=sqlite_url)
+    assert rep.status == "done" and rep.n_computed == n - done
+
+
+def test_failing_case_fails_the_study_with_its_message(rq_env, sqlite_url, monkeypatch):
+    owner = get_settings().local_owner
+    with db.session_factory(sqlite_url)() as s:
+        study = execution.create_study(s, owner, definition())
+
+    def boom(defn, c, records=None, record=False):  # type: ignore[no-untyped-def]
+        raise FloatingPointError("synthetic failure")
+
+    monkeypatch.setattr(wb, "compute_case", boom)
+    with pytest.raises(wb.BatchError, match="synthetic failure"):
+        local.run_local(study.id, db_url=sqlite_url, inline=True)
+    with db.session_factory(sqlite_url)() as s:
+        info = queries.study_status(s, owner, study.id)
+    assert info.status == "failed" and "FloatingPointError: synthetic failure" in info.error
+
+
+def _detailed_available() -> bool:
+    try:
+        wb.run_detailed_fn()
+        return True
+    except RuntimeError:
+        return False
+
+
+@pytest.mark.skipif(not _detailed_available(), reason="solver.run_detailed not available yet")
+def test_a_few_detailed_cases(rq_env, sqlite_url):
+    owner = get_settings().local_owner
+    defn = definition(
+        models=["simplified", "detailed"],
+        structure={"T_eq": [0.5], "w_s": [18]},
+        suites={"sine": {"periods": [0.5, 1.3], "amplitudes_gal": [200], "cycles": 3,
+                         "free_vibration_s": 1.0}},
+        vehicle={"keep_on_track": True},
+    )  # fmt: skip
+    with db.session_factory(sqlite_url)() as s:
+        study = execution.create_study(s, owner, defn)
+    rep = execution.run_local(study.id, db_url=sqlite_url, inline=True)
+    assert rep.status == "done"
+    with db.session_factory(sqlite_url)() as s:
+        cases, _ = queries.list_cases(s, owner, study.id, model="detailed")
+        for c in cases:
+            direct = execution.recompute_case(s, owner, study.id, c.id, record=False)
+            assert c.result["max_disp_m"] == direct.max_disp_m  # deterministic rerun
+            assert c.result["status"] in ("ok", "wheel_unloaded", "derailed", "diverged")
+            assert c.result["max_flange_force_N"] is not None
+        grid = queries.correlation_grid(s, owner, study.id)
+        assert len(grid) == 1 and grid[0].n_points[0][0] + grid[0].n_excluded[0][0] == 2
+
+
+def test_unrunnable_detailed_model_is_a_clear_error(rq_env, sqlite_url, monkeypatch):
+    def missing():  # type: ignore[no-untyped-def]
+        raise RuntimeError("the detailed model (solver.run_detailed) is not available")
+
+    monkeypatch.setattr(wb, "run_detailed_fn", missing)
+    defn = definition(models=["detailed"])
+    with db.session_factory(sqlite_url)() as s:
+        with pytest.raises(execution.NotRunnable, match="models: detailed: the detailed model"):
+            execution.create_study(s, "x", defn)
