@@ -374,7 +374,20 @@ def _cache_path(name: str) -> Path:
     return cache_dir() / "design" / f"{name.replace('/', '_')}-{cache_key(name)[:20]}.npz"
 
 
+_MEMO: dict[str, tuple[np.ndarray, dict]] = {}  # cache key -> (acc, info), this process
+
+
 def _load_or_generate(name: str) -> tuple[np.ndarray, dict]:
+    key = cache_key(name)
+    if key in _MEMO:
+        return _MEMO[key]
+    acc, info = _load_or_generate_disk(name)
+    acc.setflags(write=False)
+    _MEMO[key] = (acc, info)
+    return acc, info
+
+
+def _load_or_generate_disk(name: str) -> tuple[np.ndarray, dict]:
     path = _cache_path(name)
     if path.is_file():
         try:

@@ -55,6 +55,7 @@ UNIT_ALIASES = {
 
 _NUM = re.compile(r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[EeDd][-+]?\d+)?")
 _SEP = re.compile(r"[,;\t ]+")
+_TO_SPACE = str.maketrans({",": " ", ";": " ", "\t": " "})
 _KNET_HEADER = (
     "Origin Time",
     "Lat.",
@@ -108,18 +109,24 @@ def _numbers(line: str, lineno: int) -> list[float]:
     return out
 
 
-def _block(entries: list[tuple[int, str]], limit: int) -> tuple[np.ndarray, np.ndarray]:
-    """All numbers of the data lines ``entries`` (line number, text) and the count per line.
+def _block(
+    entries: list[tuple[int, str]], limit: int, need_counts: bool = False
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """All numbers of the data lines ``entries`` (line number, text); with ``need_counts``
+    also the number of values on each line (else None).
 
-    A fast numpy path parses well-formed files; if it fails, the line-by-line validator finds
-    the offending line (and reads Fortran D exponents or run-together numbers). More than
-    ``limit`` values raise an error naming the line where the limit is passed.
+    A fast path (one split, one numpy conversion) parses well-formed files; if it fails, the
+    line-by-line validator finds the offending line (and reads Fortran D exponents or
+    run-together numbers). More than ``limit`` values raise an error naming the line where
+    the limit is passed.
     """
-    toks = [_SEP.sub(" ", text).split() for _, text in entries]
-    counts = np.fromiter(map(len, toks), dtype=np.int64, count=len(toks))
-    _check_limit(entries, counts, limit)
+    toks = "\n".join(text for _, text in entries).translate(_TO_SPACE).split()
+    counts = None
+    if need_counts or len(toks) > limit:
+        counts = np.array([len(t.translate(_TO_SPACE).split()) for _, t in entries], np.int64)
+        _check_limit(entries, counts, limit)
     try:
-        vals = np.array(list(itertools.chain.from_iterable(toks)), dtype=np.float64)
+        vals = np.array(toks, dtype=np.float64)
         ok = bool(np.all(np.isfinite(vals)))
     except ValueError:
         ok = False
@@ -274,23 +281,20 @@ def _parse_knet(lines: list[str], name: str, unit: str | None) -> Motion:
 def _rows(lines: list[str]) -> tuple[list[tuple[int, str]], int]:
     """Data lines (line number, text) of a column file, skipping blank lines, ``#``/``%``
     comments and one leading header row of names; also the last line number seen."""
-    entries: list[tuple[int, str]] = []
-    header_seen = False
-    last = 0
-    for i, raw in enumerate(lines, start=1):
-        line = raw.strip()
-        if not line or line[0] in "#%":
-            continue
-        last = i
-        if not entries and not header_seen:
-            try:
-                _numbers(_SEP.sub(" ", line), i)
-            except ValueError:
-                if not re.match(r"^[\"']?[A-Za-z_]", line):
-                    raise
-                header_seen = True  # one leading row of column names
-                continue
-        entries.append((i, line))
+    entries = [
+        (i, ln)
+        for i, ln in enumerate((raw.strip() for raw in lines), 1)
+        if ln and ln[0] not in "#%"
+    ]
+    last = entries[-1][0] if entries else 0
+    if entries:
+        i, line = entries[0]
+        try:
+            _numbers(_SEP.sub(" ", line), i)
+        except ValueError:
+            if not re.match(r"^[\"']?[A-Za-z_]", line):
+                raise
+            entries = entries[1:]  # one leading row of column names
     return entries, last
 
 
@@ -301,7 +305,8 @@ def _parse_two_column(lines: list[str], name: str, dt: float | None, unit: str |
     rows, last = _rows(lines)
     if len(rows) > MAX_SAMPLES:
         raise _too_many(rows[MAX_SAMPLES][0])
-    vals, counts = _block(rows, 2 * MAX_SAMPLES)
+    vals, counts = _block(rows, 2 * MAX_SAMPLES, need_counts=True)
+    assert counts is not None
     bad = np.flatnonzero(counts != 2)
     if bad.size:
         k = int(bad[0])
