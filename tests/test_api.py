@@ -73,6 +73,24 @@ def test_token_helpers() -> None:
         auth.hash_token("")
 
 
+def test_health_answers_503_when_the_broker_is_down() -> None:
+    from fastapi import Response
+    from sqlalchemy import create_engine
+
+    from service.api import routes_health
+    from service.api.app import ApiSettings
+
+    engine = create_engine("sqlite://")
+    settings = ApiSettings(broker_url="redis://127.0.0.1:1/0")  # nothing listens on port 1
+    response = Response()
+    body = routes_health.health(response, engine, settings)
+    assert response.status_code == 503 and body.status == "unavailable"
+    assert body.database.ok and body.broker is not None and not body.broker.ok
+    assert "Error" in (body.broker.detail or "")
+    ok = routes_health.health(Response(), engine, ApiSettings(broker_url=None))
+    assert ok.status == "ok" and ok.broker is None and ok.executor == "local"
+
+
 # ----------------------------------------------------------------------------- services
 
 

@@ -55,7 +55,10 @@ def health(
     engine: Annotated[object, Depends(get_engine)],
     settings: Annotated[object, Depends(get_app_settings)],
 ) -> Health:
-    """Database (``SELECT 1``) and broker (Redis ``PING``) reachability; 503 when one fails."""
+    """Database (``SELECT 1``) and broker (Redis ``PING``) reachability; 503 when one fails.
+
+    No token needed. ``broker`` is null when no broker is configured (the local executor).
+    """
     from service.api.app import railquake_version
 
     def db_ping() -> None:
@@ -68,13 +71,19 @@ def health(
     if url:
 
         def broker_ping() -> None:
-            import redis
+            if url.startswith(("redis://", "rediss://", "unix://")):
+                import redis
 
-            client = redis.Redis.from_url(url, socket_timeout=2.0, socket_connect_timeout=2.0)
-            try:
-                client.ping()
-            finally:
-                client.close()
+                client = redis.Redis.from_url(url, socket_timeout=2.0, socket_connect_timeout=2.0)
+                try:
+                    client.ping()
+                finally:
+                    client.close()
+            else:  # another Celery transport (amqp, ...): open and close a connection
+                from kombu import Connection
+
+                with Connection(url, connect_timeout=2.0) as conn:
+                    conn.ensure_connection(max_retries=1)
 
         broker = _probe(broker_ping)
     ok = database.ok and (broker is None or broker.ok)
