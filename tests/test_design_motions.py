@@ -113,6 +113,7 @@ def test_deterministic_and_cached(suite, monkeypatch):
     monkeypatch.setenv("RAILQUAKE_CACHE_DIR", str(cache))
     files = sorted((cache / "design").glob("*.npz"))
     assert len(files) == 24
+    dm._MEMO.clear()  # force a read from the disk cache
     t0 = time.perf_counter()
     again = dm.get("L2-II/G3")
     assert time.perf_counter() - t0 < 0.5
@@ -123,7 +124,10 @@ def test_deterministic_and_cached(suite, monkeypatch):
     # a corrupt cache file is regenerated, not an error
     path = dm._cache_path("L2-II/G3")
     path.write_bytes(b"garbage")
+    dm._MEMO.clear()
     np.testing.assert_allclose(dm.get("L2-II/G3").acc, again.acc, atol=1e-12)
+    with np.load(path) as z:  # and the file was rewritten
+        np.testing.assert_allclose(z["acc"], again.acc, atol=1e-12)
 
 
 def test_cache_key_follows_targets_and_version(monkeypatch):
