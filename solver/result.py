@@ -68,7 +68,8 @@ class DetailedResult(Result):
     """Result of the detailed (31-DOF car) model: the :class:`Result` fields plus the car's.
 
     Relative displacements are lateral, to the rail (= the structure), m; accelerations are
-    absolute, m/s^2; forces N (per wheel for creep, per wheelset for the flange). Wheel loads
+    absolute, m/s^2; forces N (creep: the resultant of the lateral and longitudinal creep
+    forces of one wheel; flange: the lateral flange force of one wheelset). Wheel loads
     are the tread (Hertz) loads Q; ``min_wheel_load_ratio`` is min Q/Q0 over the 8 wheels and
     the run, at ``min_wheel_load_time_s`` (s) on wheel ``min_wheel_load_wheel`` (0-7: wheelset
     i // 2, even = left); ``unloaded_time_s`` is the first time a wheel load reached zero (NaN
