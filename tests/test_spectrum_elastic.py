@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -65,3 +67,14 @@ def test_bad_input():
         elastic(np.array([0.0, np.nan, 0.0]), 0.01, 1.0)
     with pytest.raises(ValueError, match="at least 2"):
         elastic(np.zeros(1), 0.01, 1.0)
+
+
+def test_shared_data_lookup_order(monkeypatch, tmp_path):
+    from conftest import REPO, find_shared_data
+
+    monkeypatch.setenv("RAILQUAKE_SHARED_DATA", str(tmp_path))
+    assert find_shared_data() == tmp_path
+    monkeypatch.delenv("RAILQUAKE_SHARED_DATA")
+    found = find_shared_data()
+    assert found in (REPO.parent / "shared" / "data", Path("/work/shared/data"))
+    assert (found / "elcentro_chopra.csv").is_file()
