@@ -33,8 +33,10 @@ def sdof_kernel(ag, dt, m, c, P, tol, max_iter, rec, hist):
     P: hysteresis parameters (:mod:`solver.hysteresis`). When ``rec`` is true ``hist`` (shape
     (5, n)) receives t (s), u (m), v (m/s), absolute acceleration (m/s^2) and force (N).
     Returns (status, steps done, max |u|, final u, max |abs acc|, max |f|, Newton iterations,
-    input, kinetic, damping and hysteretic energies in J). Allocates only two small state
-    arrays, before the loop.
+    input, kinetic, damping and hysteretic energies in J). Each step starts with one Newton
+    update from the committed state (its force and tangent, no evaluation); the iteration
+    count is the number of force evaluations (``hysteresis.trial`` calls), at most
+    ``max_iter`` per step. Allocates only two small state arrays, before the loop.
     """
     n = ag.size
     S = np.empty(hy.NSTATE)

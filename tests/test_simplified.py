@@ -162,3 +162,34 @@ def test_zero_motion_stays_at_rest():
     s = Structure(T_eq=1.0, w_s=100.0)
     res = run_simplified(s, Motion.from_array(np.zeros(100), 0.01))
     assert res.status == "ok" and res.max_disp_m == 0.0 and res.max_force_N == 0.0
+
+
+def test_newton_failure_reported_as_diverged(monkeypatch):
+    """A step whose Newton iterations do not converge stops the run with status "diverged";
+    the peaks and the history are those reached until then."""
+    import solver.simplified as simplified
+
+    s = Structure(T_eq=0.5, w_s=100.0, hysteresis="standard")
+    m = Motion.sine(0.5, 1000.0)
+    full = run_simplified(s, m)
+    assert full.status == "ok" and full.converged
+    monkeypatch.setattr(simplified, "MAX_ITER", 1)  # one evaluation: fails once it yields
+    res = run_simplified(s, m, record=True)
+    assert res.status == "diverged" and not res.converged
+    assert 0 < res.n_steps < full.n_steps
+    assert res.history["t"].size == res.n_steps + 1
+    assert res.max_disp_m <= full.max_disp_m * (1 + 1e-9)
+    # up to the failing step the run is the converged one
+    assert res.max_disp_m == pytest.approx(np.max(np.abs(res.history["disp"])))
+
+
+def test_newton_iteration_count():
+    """Linear runs need exactly one force evaluation per step (the first update is exact);
+    yielding runs need more, but few."""
+    s = Structure(T_eq=0.5, w_s=100.0, hysteresis="linear")
+    m = Motion.sine(0.5, 200.0)
+    res = run_simplified(s, m)
+    assert res.newton_iterations == res.n_steps
+    s = Structure(T_eq=0.5, w_s=100.0, hysteresis="standard")
+    res = run_simplified(s, Motion.sine(0.5, 1000.0))
+    assert res.n_steps < res.newton_iterations < 1.5 * res.n_steps
