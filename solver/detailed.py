@@ -545,8 +545,9 @@ def detailed_kernel(
                 e[r] = eb[r]
             for c in range(NE):
                 gc = g[c]
-                for r in range(NE):
-                    e[r] += R[c, r] * gc  # R is symmetric
+                if gc != 0.0:  # open stoppers and a linear structure spring give g = 0
+                    for r in range(NE):
+                        e[r] += R[c, r] * gc  # R is symmetric
             for r in range(NE):
                 ed[r] = a1 * (e[r] - en[r]) - edn[r]
             ct.element_forces(e, ed, eoff, par, P, S, T, s, aux)
@@ -574,8 +575,9 @@ def detailed_kernel(
             qn[i] = qb[i]
         for c in range(NE):
             gc = g[c]
-            for i in range(NDOF):
-                qn[i] += WT[c, i] * gc
+            if gc != 0.0:
+                for i in range(NDOF):
+                    qn[i] += WT[c, i] * gc
         # energies (trapezoidal): seismic input, dampers, elements
         for i in range(NDOF):
             du = qn[i] - q[i]
