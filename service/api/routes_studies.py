@@ -34,7 +34,9 @@ from service.study_schema import StudyDefinition
 
 router = APIRouter(prefix="/studies", tags=["studies"])
 
-ERRORS_404 = {404: {"description": "no such study for this token's owner"}}
+ERRORS_404: dict[int | str, dict[str, Any]] = {
+    404: {"description": "no such study for this token's owner"}
+}
 
 
 def _submit(session: Any, owner: str, settings: Any, defn: StudyDefinition) -> Any:
