@@ -254,7 +254,7 @@ def _seed(name: str, trial: int = 0) -> int:
 
 
 def _match(name: str, seed: int) -> tuple[np.ndarray, int]:
-    """One trial: enveloped noise from ``seed``, matched in the frequency domain.
+    """One trial: the enveloped random-phase signal of ``seed``, matched in the frequency domain.
 
     Returns the best iterate (by the misfit over 0.1-3 s) and its iteration number.
     """
@@ -288,9 +288,9 @@ def _match(name: str, seed: int) -> tuple[np.ndarray, int]:
         sa = sa_only(acc, DT, MATCH_PERIODS, DAMPING)
         ratio = goal / sa
         err = np.abs(1.0 / ratio - 1.0)
-        misfit = float(np.max(err[band]))
-        if misfit < best[0]:
-            best = (misfit, acc, it)
+        mis = float(np.max(err[band]))
+        if mis < best[0]:
+            best = (mis, acc, it)
         if float(np.max(err)) < TOLERANCE or it == MAX_ITER:
             break
         r = np.interp(logf, np.log(fm), ratio[::-1])

@@ -26,6 +26,7 @@ def suite(tmp_path_factory):
     mp = pytest.MonkeyPatch()
     mp.setenv("RAILQUAKE_CACHE_DIR", str(cache))
     dm.generate("L2-II/G1")  # compile the numba kernels outside the timing
+    dm._MEMO.clear()  # other tests may have loaded motions in this process
     t0 = time.perf_counter()
     motions = solver.design_suite()
     elapsed = time.perf_counter() - t0
