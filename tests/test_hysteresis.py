@@ -273,3 +273,52 @@ def test_drive_matches_trial_commit():
         hy.commit(S, T)
         assert fi == f[i] and ki == k[i]
     assert S[hy.S_D] == d[-1] and S[hy.S_F] == f[-1]
+
+
+def test_standard_rules_by_hand():
+    """Rules 1-4 on a short path, against values worked out by hand (units d_y, P_y, K1).
+
+    k_hy = 0.5, k_hmax = 0.6: K2 = 0.1, d_m = 3, P_m = 1.2.
+    0 -> 2 (skeleton), -> -0.5 (unload, zero crossing, reload to the virgin negative yield
+    point), -> 1 (unload K1, reload aimed at the positive peak), -> -2 (unload, aimed first at
+    the negative last unloading point (-0.5), then the yield point, then the skeleton).
+    """
+    P = _params("standard", 0.5, 1.2)
+    dy, fy = P[hy.P_DY], P[hy.P_FY]
+    turns = [2.0, -0.5, 1.0, -2.0]
+    d = _refine(turns, dy)
+    f, _ = _drive(P, d)
+    x = d / dy
+    y = f / fy
+
+    def at(value, leg):
+        """Force at displacement ``value`` on leg ``leg`` (0-based) of the path."""
+        pts = [0.0, *turns]
+        ends = np.cumsum(
+            [int(np.ceil(abs(b - a) / H)) for a, b in zip(pts[:-1], pts[1:], strict=True)]
+        )
+        lo = 0 if leg == 0 else ends[leg - 1]
+        seg = slice(lo, ends[leg] + 1)
+        i = int(np.argmin(np.abs(x[seg] - value)))
+        assert abs(x[seg][i] - value) < 1e-9
+        return y[seg][i]
+
+    assert at(2.0, 0) == pytest.approx(1.1)  # rule 1: K2 beyond yield
+    ku_pos = 2.0**-0.4  # rule 2, from d_max = 2
+    dz = 2.0 - 1.1 / ku_pos
+    assert at(1.0, 1) == pytest.approx(1.1 - ku_pos * 1.0)
+    kr = 1.0 / (dz + 1.0)  # rule 3: aimed at the virgin negative yield point (-1, -1)
+    assert at(0.0, 1) == pytest.approx(-kr * dz)
+    f_un = -kr * (dz + 0.5)
+    assert at(-0.5, 1) == pytest.approx(f_un)
+    dz2 = -0.5 - f_un / 1.0  # rule 2 from the unyielded negative side: K1
+    k_peak = 1.1 / (2.0 - dz2)  # rule 3: aimed at the positive peak (2, 1.1)
+    assert at(0.5, 2) == pytest.approx(k_peak * (0.5 - dz2))
+    f_up = k_peak * (1.0 - dz2)
+    assert at(1.0, 2) == pytest.approx(f_up)
+    dz3 = 1.0 - f_up / ku_pos
+    k_u = -f_un / (dz3 + 0.5)  # rule 4: aimed at the last unloading point (-0.5, f_un)
+    assert at(-0.25, 3) == pytest.approx(-k_u * (dz3 + 0.25))
+    assert at(-0.5, 3) == pytest.approx(f_un)
+    assert at(-0.75, 3) == pytest.approx(f_un - (1.0 + f_un) * 0.5)  # then towards (-1, -1)
+    assert at(-2.0, 3) == pytest.approx(-1.1)  # rule 1 on the negative side
