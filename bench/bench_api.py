@@ -194,6 +194,29 @@ def main() -> int:
                 p90 = sorted(times)[int(0.9 * (len(times) - 1))]
                 worst = max(worst, med)
                 print(f"{ep:46s} {cold:8.1f} {med:10.1f} {p90:8.1f} {size:8d}")
+        # the uncached computation behind the endpoints (what a first request pays)
+        from service import queries
+
+        print("uncached, service.queries in process (median of 5):")
+        with db.session_scope(url) as s:
+            for label, fn in (
+                (
+                    "correlation_grid (all amplitudes)",
+                    lambda: queries.correlation_grid(s, "bench", sid),
+                ),
+                (
+                    "correlation_grid (200 gal)",
+                    lambda: queries.correlation_grid(s, "bench", sid, 200.0),
+                ),
+                ("ratio_grid (all motions)", lambda: queries.ratio_grid(s, "bench", sid)),
+                ("ratio_grid (L1/G3)", lambda: queries.ratio_grid(s, "bench", sid, "design:L1/G3")),
+            ):
+                ts = []
+                for _ in range(5):
+                    t = time.perf_counter()
+                    fn()
+                    ts.append(1e3 * (time.perf_counter() - t))
+                print(f"  {label:44s} {statistics.median(ts):8.1f} ms")
         verdict = "PASS" if worst < TARGET_MS else "FAIL"
         print(f"worst median {worst:.1f} ms; target < {TARGET_MS:.0f} ms: {verdict}")
         return 0 if worst < TARGET_MS else 1
