@@ -11,11 +11,9 @@ import sys
 from contextlib import contextmanager
 
 import numpy as np
-import pytest
+import openseespy.opensees as ops  # a dev dependency: a missing library must fail, not skip
 
 from solver import Motion, Structure, run_simplified
-
-ops = pytest.importorskip("openseespy.opensees")
 
 DT = 0.01
 N_CASES = 36
