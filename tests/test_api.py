@@ -12,6 +12,7 @@ import csv
 import hashlib
 import io
 import math
+import os
 import time
 
 import httpx
@@ -89,6 +90,39 @@ def test_health_answers_503_when_the_broker_is_down() -> None:
     assert "Error" in (body.broker.detail or "")
     ok = routes_health.health(Response(), engine, ApiSettings(broker_url=None))
     assert ok.status == "ok" and ok.broker is None and ok.executor == "local"
+
+
+def test_laptop_mode_sqlite_and_local_executor(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """No servers: the default SQLite store, studies run in the API server's own process pool."""
+    from api_fixtures import REPO, _stop, start_server
+
+    from service import db
+    from service.api.auth import create_token
+
+    env = {k: v for k, v in os.environ.items() if not k.startswith("RAILQUAKE_")}
+    env.update(
+        RAILQUAKE_DATA_DIR=str(tmp_path / "data"), RAILQUAKE_LOCAL_WORKERS="1", PYTHONPATH=str(REPO)
+    )
+    proc, base = start_server(env, tmp_path / "server.log")
+    try:
+        health = httpx.get(base + "/health").json()
+        assert health["status"] == "ok" and health["executor"] == "local"
+        url = f"sqlite:///{tmp_path / 'data' / 'railquake.db'}"
+        with db.session_scope(url) as s:
+            token = create_token(s, "laptop", "me")
+        db.dispose_engines()
+        with httpx.Client(base_url=base, headers={"Authorization": f"Bearer {token}"}) as c:
+            body = {**STUDY, "models": ["simplified"], "name": "laptop"}
+            r = c.post("/studies", json=body)
+            assert r.status_code == 201, r.text
+            assert r.json()["executor"] == "local"
+            done = wait_done(c, r.json()["id"], timeout=60)
+            assert done["status"] == "done" and done["n_results"] == 2 * 2 * 3
+            assert c.get(f"/studies/{done['id']}/correlation").json() == {"grids": []}
+            cases = c.get(f"/studies/{done['id']}/cases").json()
+            assert all(x["max_disp_mm"] > 0 for x in cases["items"])
+    finally:
+        _stop(proc)
 
 
 # ----------------------------------------------------------------------------- services
