@@ -52,6 +52,8 @@ class Settings(BaseSettings):
     cost_per_case: float = Field(default=2e-4, ge=0)
     #: apply pending migrations automatically when a database is first used
     auto_upgrade: bool = True
+    #: record a fingerprint of the solver's sources in the version (see railquake_version)
+    code_fingerprint: bool = True
     #: local executor processes; None: os.cpu_count()
     local_workers: int | None = Field(default=None, ge=1)
 
@@ -74,22 +76,36 @@ def reset_settings() -> None:
     get_settings.cache_clear()
 
 
-@lru_cache(maxsize=1)
 def railquake_version() -> str:
     """The railquake version recorded with every study and result: the package version plus a
     fingerprint of the code that computes results (``0.1.0+src.1a2b3c4d``).
 
     The fingerprint is the sha256 of the sources of ``solver/`` (with its data files) and
-    ``worker/batch.py``, so that a worker whose numerics differ from the study's, even within one
-    release (a development tree), refuses to add results to it.
+    ``worker/batch.py``, read once per process, so that a worker whose numerics differ from the
+    study's, even within one release (a development tree), refuses to add results to it.
+    ``RAILQUAKE_CODE_FINGERPRINT=false`` records the package version alone (for several processes
+    running from one source tree that is being edited).
     """
-    import hashlib
+    base = _package_version()
+    if not get_settings().code_fingerprint:
+        return base
+    return f"{base}+src.{_source_fingerprint()}"
+
+
+@lru_cache(maxsize=1)
+def _package_version() -> str:
     from importlib.metadata import PackageNotFoundError, version
 
     try:
-        base = version("railquake")
+        return version("railquake")
     except PackageNotFoundError:  # a source tree that was never installed
-        base = "0"
+        return "0"
+
+
+@lru_cache(maxsize=1)
+def _source_fingerprint() -> str:
+    import hashlib
+
     root = Path(__file__).resolve().parents[1]
     files = sorted((root / "solver").rglob("*.py")) + sorted((root / "solver" / "data").glob("*"))
     files.append(root / "worker" / "batch.py")
@@ -98,4 +114,4 @@ def railquake_version() -> str:
         if f.is_file() and "__pycache__" not in f.parts:
             h.update(f.relative_to(root).as_posix().encode())
             h.update(f.read_bytes())
-    return f"{base}+src.{h.hexdigest()[:8]}"
+    return h.hexdigest()[:8]

@@ -1,0 +1,166 @@
+"""A study through Celery with a real Redis broker and real worker processes writing to
+PostgreSQL: the worker is SIGKILLed mid-study and another started; the study completes with every
+case stored exactly once, and the local executor gives identical numbers."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from sqlalchemy import func, select
+
+from service import db, execution
+from service.models import Case, ResultRow, Study
+from service.study_schema import parse_definition
+
+pytestmark = pytest.mark.services
+REPO = Path(__file__).resolve().parents[1]
+VISIBILITY_S = 2.0
+
+# simplified cases made slow on purpose (dt = 0.1 ms, long periods): ~0.05-0.2 s each
+DEFN = {
+    "name": "celery-kill",
+    "structure": {"T_eq": [0.5, 1.5], "w_s": [18, 100, 350]},
+    "suites": {"sine": {"periods": {"start": 1.0, "stop": 4.0, "count": 5},
+                        "amplitudes_gal": [200]}},
+    "solver": {"dt": 0.0001},
+}  # fmt: skip
+
+
+def start_worker(env: dict[str, str], log: Path) -> subprocess.Popen:
+    cmd = [sys.executable, "-m", "service.cli", "worker", "-c", "1", "--loglevel", "INFO"]
+    return subprocess.Popen(
+        cmd, cwd=REPO, env=env, stdout=log.open("ab"), stderr=subprocess.STDOUT,
+        start_new_session=True,
+    )  # fmt: skip
+
+
+def stop(proc: subprocess.Popen, sig: int = signal.SIGTERM) -> None:
+    if proc.poll() is None:
+        try:
+            os.killpg(proc.pid, sig)
+        except ProcessLookupError:
+            return
+        try:
+            proc.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(timeout=5)
+
+
+def unacked_in(redis_url: str, queue: str) -> int:
+    """Messages of ``queue`` delivered to a worker and not acknowledged yet (kombu's Redis
+    transport keeps them in the ``unacked`` hash as [message, exchange, routing key])."""
+    import json
+
+    import redis
+
+    r = redis.Redis.from_url(redis_url)
+    return sum(json.loads(v)[2] == queue for v in r.hvals("unacked"))
+
+
+def wait_for(cond, timeout: float, what: str) -> None:  # type: ignore[no-untyped-def]
+    t0 = time.monotonic()
+    while not cond():
+        if time.monotonic() - t0 > timeout:
+            raise AssertionError(f"timed out after {timeout:.0f} s waiting for {what}")
+        time.sleep(0.1)
+
+
+def test_celery_worker_killed_mid_study(pg_url, redis_url, celery_queue, rq_env, tmp_path):
+    rq_env(
+        database_url=pg_url,
+        broker_url=redis_url,
+        celery_queue=celery_queue,
+        broker_visibility_timeout=VISIBILITY_S,
+        batch_target_seconds=0.3,
+        batch_min_seconds=0.2,
+        # other engineers edit solver/ in this shared tree while the test runs: without this, a
+        # worker started later would (rightly) refuse the study as another code version
+        code_fingerprint="false",
+    )
+    env = {k: v for k, v in os.environ.items() if not k.startswith("RAILQUAKE_")}
+    env.update(
+        RAILQUAKE_DATABASE_URL=pg_url,
+        RAILQUAKE_BROKER_URL=redis_url,
+        RAILQUAKE_CELERY_QUEUE=celery_queue,
+        RAILQUAKE_BROKER_VISIBILITY_TIMEOUT=str(VISIBILITY_S),
+        RAILQUAKE_DATA_DIR=str(tmp_path / "data"),
+        RAILQUAKE_CODE_FINGERPRINT="false",
+    )
+    log = tmp_path / "worker.log"
+    defn = parse_definition(DEFN)
+    with db.session_factory(pg_url)() as s:
+        study = execution.create_study(s, "celery", defn, executor="celery")
+        sid, n = study.id, study.n_cases
+        assert n == 30 and study.n_batches >= 6
+
+    def count() -> int:
+        with db.session_factory(pg_url)() as s:
+            return s.scalar(select(func.count()).where(ResultRow.study_id == sid)) or 0
+
+    first = start_worker(env, log)
+    second = None
+    try:
+        with db.session_factory(pg_url)() as s:
+            assert execution.dispatch_celery(s, s.get(Study, sid), redis_url) == study.n_batches
+        wait_for(
+            lambda: count() >= 3 and unacked_in(redis_url, celery_queue) > 0,
+            60,
+            "the first results and a batch in progress",
+        )
+        stop(first, signal.SIGKILL)  # mid-study, inside a batch (delivered, not acknowledged)
+        at_kill = count()
+        assert at_kill < n, "the study finished before the worker was killed"
+        second = start_worker(env, log)
+        wait_for(lambda: count() >= n, 90, f"all {n} results (had {at_kill} at the kill)")
+        wait_for(lambda: db.session_factory(pg_url)().get(Study, sid).status == "done", 10, "done")
+    finally:
+        stop(first, signal.SIGKILL)
+        if second is not None:
+            stop(second)
+    with db.session_factory(pg_url)() as s:
+        st = s.get(Study, sid)
+        assert st.status == "done" and st.error is None
+        n_results = s.scalar(select(func.count()).where(ResultRow.study_id == sid))
+        n_distinct = s.scalar(
+            select(func.count(func.distinct(ResultRow.case_id))).where(ResultRow.study_id == sid)
+        )
+        assert n_results == n_distinct == n  # every case exactly once
+        missing = s.scalar(
+            select(func.count())
+            .select_from(Case)
+            .outerjoin(ResultRow, ResultRow.case_id == Case.id)
+            .where(Case.study_id == sid, ResultRow.case_id.is_(None))
+        )
+        assert missing == 0
+        celery_peaks = {
+            (c.model, c.T_eq, c.w_s, c.wave, c.amplitude_gal, c.period_s): r.max_disp_m
+            for c, r in s.execute(
+                select(Case, ResultRow).join(ResultRow, ResultRow.case_id == Case.id)
+                .where(Case.study_id == sid)
+            )
+        }  # fmt: skip
+    # the same study through the local executor (SQLite): identical numbers
+    local_url = f"sqlite:///{tmp_path / 'local.db'}"
+    with db.session_factory(local_url)() as s:
+        ls = execution.create_study(s, "celery", defn)
+        assert ls.definition_hash == st.definition_hash
+    rep = execution.run_local(ls.id, workers=2, db_url=local_url)
+    assert rep.status == "done"
+    with db.session_factory(local_url)() as s:
+        local_peaks = {
+            (c.model, c.T_eq, c.w_s, c.wave, c.amplitude_gal, c.period_s): r.max_disp_m
+            for c, r in s.execute(
+                select(Case, ResultRow).join(ResultRow, ResultRow.case_id == Case.id)
+                .where(Case.study_id == ls.id)
+            )
+        }  # fmt: skip
+    assert local_peaks == celery_peaks
+    text = log.read_text(errors="replace")
+    assert "Traceback" not in text, text[-3000:]
