@@ -74,6 +74,44 @@ def test_token_helpers() -> None:
         auth.hash_token("")
 
 
+def test_result_cache_computes_each_key_once() -> None:
+    import threading
+
+    from service.api.cache import ResultCache, Warmer
+
+    cache = ResultCache(max_entries=2)
+    calls: list[str] = []
+    gate = threading.Event()
+
+    def slow() -> str:
+        calls.append("slow")
+        gate.wait(5)
+        return "answer"
+
+    out: list[str] = []
+    threads = [threading.Thread(target=lambda: out.append(cache.get_or_compute("k", slow)))]
+    threads += [threading.Thread(target=lambda: out.append(cache.get_or_compute("k", slow)))]
+    for t in threads:
+        t.start()
+    time.sleep(0.2)
+    gate.set()
+    for t in threads:
+        t.join(5)
+    assert out == ["answer", "answer"] and calls == ["slow"]
+    assert cache.get_or_compute("a", lambda: 1) == 1 and cache.get_or_compute("b", lambda: 2) == 2
+    assert cache.get_or_compute("k", lambda: "again") == "again"  # evicted (LRU of 2)
+    with pytest.raises(RuntimeError):
+        cache.get_or_compute("bad", lambda: (_ for _ in ()).throw(RuntimeError("boom")))
+    assert cache.get_or_compute("bad", lambda: "fine") == "fine"  # a failure is not cached
+
+    done = threading.Event()
+    jobs: list[tuple[str, int]] = []
+    warmer = Warmer(lambda owner, sid: (jobs.append((owner, sid)), done.set()))
+    assert warmer.warm("me", 1) and not warmer.warm("me", 1)
+    assert done.wait(5) and jobs == [("me", 1)]
+    warmer.shutdown()
+
+
 def test_health_answers_503_when_the_broker_is_down() -> None:
     from fastapi import Response
     from sqlalchemy import create_engine

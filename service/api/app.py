@@ -18,7 +18,7 @@ from pydantic import Field
 from sqlalchemy import Engine
 from sqlalchemy.orm import Session, sessionmaker
 
-from service.api.cache import ResultCache
+from service.api.cache import ResultCache, Warmer
 from service.settings import Settings
 
 DASHBOARD_DIR = Path(__file__).resolve().parents[1] / "dashboard"
@@ -93,6 +93,7 @@ def create_app(
     app.state.engine = engine
     app.state.sessionmaker = factory
     app.state.result_cache = ResultCache(max_entries=64)
+    app.state.warmer = Warmer(routes_studies.warm_job(factory, app.state.result_cache))
 
     from service.execution import NotFound
 

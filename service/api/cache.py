@@ -29,24 +29,38 @@ class ResultCache:
         self.max_entries = max_entries
         self._data: OrderedDict[Hashable, Any] = OrderedDict()
         self._lock = threading.Lock()
+        self._inflight: dict[Hashable, threading.Event] = {}
         self.hits = 0
         self.misses = 0
 
     def get_or_compute(self, key: Hashable, compute: Callable[[], T]) -> T:
-        """The cached answer for ``key``, or ``compute()`` stored under it."""
-        with self._lock:
-            if key in self._data:
+        """The cached answer for ``key``, or ``compute()`` stored under it.
+
+        Concurrent callers of one missing key compute it once: the others wait for the first.
+        """
+        while True:
+            with self._lock:
+                if key in self._data:
+                    self._data.move_to_end(key)
+                    self.hits += 1
+                    return self._data[key]  # type: ignore[no-any-return]
+                pending = self._inflight.get(key)
+                if pending is None:
+                    self._inflight[key] = threading.Event()
+                    self.misses += 1
+                    break
+            pending.wait(timeout=120.0)  # then look again (or compute, if the first failed)
+        try:
+            value = compute()
+            with self._lock:
+                self._data[key] = value
                 self._data.move_to_end(key)
-                self.hits += 1
-                return self._data[key]  # type: ignore[no-any-return]
-            self.misses += 1
-        value = compute()
-        with self._lock:
-            self._data[key] = value
-            self._data.move_to_end(key)
-            while len(self._data) > self.max_entries:
-                self._data.popitem(last=False)
-        return value
+                while len(self._data) > self.max_entries:
+                    self._data.popitem(last=False)
+            return value
+        finally:
+            with self._lock:
+                self._inflight.pop(key).set()
 
     def clear(self) -> None:
         """Forget every entry."""
@@ -62,3 +76,44 @@ def results_state(session: Session, owner: str, study_id: int) -> tuple[Hashable
     study = get_owned_study(session, owner, study_id)
     n = session.scalar(select(func.count()).where(ResultRow.study_id == study_id)) or 0
     return (study.id, study.definition_hash, str(study.created_at), int(n))
+
+
+class Warmer:
+    """Computes the answers of finished studies in the background, once, before they are asked.
+
+    ``warm(owner, study_id)`` queues ``job(owner, study_id)`` on one background thread unless it
+    was queued before for that study; the job fills the :class:`ResultCache` (errors are logged).
+    """
+
+    def __init__(self, job: Callable[[str, int], None]) -> None:
+        from concurrent.futures import ThreadPoolExecutor
+
+        self._job = job
+        self._seen: set[tuple[str, int]] = set()
+        self._lock = threading.Lock()
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="railquake-warm")
+
+    def warm(self, owner: str, study_id: int) -> bool:
+        """Queue the job for ``study_id`` (True) unless it was queued before (False)."""
+        with self._lock:
+            if (owner, study_id) in self._seen:
+                return False
+            if len(self._seen) > 10_000:
+                self._seen.clear()
+            self._seen.add((owner, study_id))
+        self._pool.submit(self._run, owner, study_id)
+        return True
+
+    def _run(self, owner: str, study_id: int) -> None:
+        import logging
+
+        try:
+            self._job(owner, study_id)
+        except Exception:  # noqa: BLE001 - a deleted study, a database hiccup: the route retries
+            logging.getLogger("railquake.api").warning(
+                "warming the result cache of study %s failed", study_id, exc_info=True
+            )
+
+    def shutdown(self) -> None:
+        """Stop the background thread (queued jobs are dropped)."""
+        self._pool.shutdown(wait=False, cancel_futures=True)

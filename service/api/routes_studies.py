@@ -13,14 +13,14 @@ import json
 import tomllib
 from typing import Annotated, Any, Literal
 
-from fastapi import APIRouter, File, HTTPException, Query, Response, UploadFile, status
+from fastapi import APIRouter, File, HTTPException, Query, Request, Response, UploadFile, status
 from fastapi.encoders import jsonable_encoder
 from fastapi.responses import StreamingResponse
 from pydantic import ValidationError
 
 from service import queries
 from service.api import schemas, views
-from service.api.cache import results_state
+from service.api.cache import ResultCache, results_state
 from service.api.deps import (
     MAX_ID,
     CacheDep,
@@ -163,20 +163,26 @@ async def upload_study(
 def list_studies(
     owner: CurrentOwner,
     session: SessionDep,
+    request: Request,
     limit: Annotated[int, Query(ge=1, le=500)] = 20,
     offset: Annotated[int, Query(ge=0, le=10_000_000)] = 0,
 ) -> schemas.StudyPage:
     """The caller's studies, newest first, with their progress."""
     infos, total = queries.list_studies(session, owner, offset=offset, limit=limit)
+    _warm_finished(request, owner, infos)
     return schemas.StudyPage(
         items=[views.study_summary(i) for i in infos], total=total, limit=limit, offset=offset
     )
 
 
 @router.get("/{study_id}", response_model=schemas.StudyDetail, responses=ERRORS_404)
-def get_study(owner: CurrentOwner, session: SessionDep, study_id: StudyId) -> schemas.StudyDetail:
+def get_study(
+    owner: CurrentOwner, session: SessionDep, request: Request, study_id: StudyId
+) -> schemas.StudyDetail:
     """Status, counts by outcome, progress, timings and definition of a study."""
-    return views.study_detail(queries.study_status(session, owner, study_id, with_definition=True))
+    info = queries.study_status(session, owner, study_id, with_definition=True)
+    _warm_finished(request, owner, [info])
+    return views.study_detail(info)
 
 
 @router.post("/{study_id}/cancel", response_model=schemas.StudyDetail, responses=ERRORS_404)
@@ -205,6 +211,52 @@ def delete_study(owner: CurrentOwner, session: SessionDep, study_id: StudyId) ->
 
 Model = Literal["simplified", "detailed"]
 CaseStatus = Literal["pending", "ok", "wheel_unloaded", "derailed", "diverged"]
+
+
+def correlation_answer(
+    session: Any, cache: ResultCache, owner: str, study_id: int, amplitude: float | None
+) -> schemas.CorrelationAnswer:
+    """The correlation answer, from the cache or :func:`service.queries.correlation_grid`."""
+
+    def compute() -> schemas.CorrelationAnswer:
+        grids = queries.correlation_grid(session, owner, study_id, amplitude)
+        return schemas.CorrelationAnswer(grids=[g.to_dict() for g in grids])  # type: ignore[misc]
+
+    key = (*results_state(session, owner, study_id), "correlation", amplitude)
+    return cache.get_or_compute(key, compute)
+
+
+def ratio_answer(
+    session: Any, cache: ResultCache, owner: str, study_id: int, motion: str | None
+) -> schemas.RatioAnswer:
+    """The ratio answer, from the cache or :func:`service.queries.ratio_grid`."""
+
+    def compute() -> schemas.RatioAnswer:
+        grids = queries.ratio_grid(session, owner, study_id, motion)
+        return schemas.RatioAnswer(grids=[g.to_dict() for g in grids])  # type: ignore[misc]
+
+    key = (*results_state(session, owner, study_id), "ratios", motion)
+    return cache.get_or_compute(key, compute)
+
+
+def warm_job(factory: Any, cache: ResultCache) -> Any:
+    """The :class:`~service.api.cache.Warmer` job: a finished study's grids into the cache."""
+
+    def job(owner: str, study_id: int) -> None:
+        with factory() as session:
+            correlation_answer(session, cache, owner, study_id, None)
+            ratio_answer(session, cache, owner, study_id, None)
+
+    return job
+
+
+def _warm_finished(request: Request, owner: str, infos: Any) -> None:
+    warmer = getattr(request.app.state, "warmer", None)
+    if warmer is None:
+        return
+    for info in infos:
+        if info.status == "done" and info.n_results == info.n_cases:
+            warmer.warm(owner, info.id)
 
 
 def _positive(description: str) -> Any:
@@ -247,12 +299,7 @@ def get_correlation(
     """Correlation of the detailed and simplified spectra on the T_eq × w_s grid, one grid per
     sine amplitude or only ``amplitude`` (gal) (the paper's Fig. 6b). Empty without both models."""
 
-    def compute() -> schemas.CorrelationAnswer:
-        grids = queries.correlation_grid(session, owner, study_id, amplitude)
-        return schemas.CorrelationAnswer(grids=[g.to_dict() for g in grids])  # type: ignore[misc]
-
-    key = (*results_state(session, owner, study_id), "correlation", amplitude)
-    return cache.get_or_compute(key, compute)
+    return correlation_answer(session, cache, owner, study_id, amplitude)
 
 
 @router.get("/{study_id}/ratios", response_model=schemas.RatioAnswer, responses=ERRORS_404)
@@ -269,12 +316,7 @@ def get_ratios(
     """Displacement ratio simplified / detailed on the T_eq × w_s grid, one grid per design
     motion or record, or only ``motion`` (the paper's Fig. 8)."""
 
-    def compute() -> schemas.RatioAnswer:
-        grids = queries.ratio_grid(session, owner, study_id, motion)
-        return schemas.RatioAnswer(grids=[g.to_dict() for g in grids])  # type: ignore[misc]
-
-    key = (*results_state(session, owner, study_id), "ratios", motion)
-    return cache.get_or_compute(key, compute)
+    return ratio_answer(session, cache, owner, study_id, motion)
 
 
 @router.get("/{study_id}/cases", response_model=schemas.CasePage, responses=ERRORS_404)
