@@ -19,6 +19,5 @@ RUN pip install . && useradd --create-home --uid 10001 railquake
 USER railquake
 
 EXPOSE 8000
-HEALTHCHECK --interval=15s --timeout=5s --start-period=20s --retries=3 \
-    CMD python -c "import urllib.request,sys; sys.exit(0 if urllib.request.urlopen('http://127.0.0.1:8000/health', timeout=4).status == 200 else 1)"
+# (the API's health check is in docker-compose.yml: the worker and migrate containers serve no HTTP)
 CMD ["railquake", "serve", "--host", "0.0.0.0", "--port", "8000"]
