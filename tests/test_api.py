@@ -112,6 +112,26 @@ def test_result_cache_computes_each_key_once() -> None:
     warmer.shutdown()
 
 
+def test_compose_file_runs_the_stack_from_the_environment() -> None:
+    yaml = pytest.importorskip("yaml")
+    from api_fixtures import REPO
+
+    spec = yaml.safe_load((REPO / "docker-compose.yml").read_text())
+    svc = spec["services"]
+    assert set(svc) == {"api", "worker", "redis", "postgres", "migrate"}
+    assert svc["migrate"]["command"] == ["railquake", "db", "upgrade"]
+    assert svc["api"]["command"][:2] == ["railquake", "serve"]
+    assert svc["worker"]["command"][:2] == ["railquake", "worker"]
+    # --scale worker=N: no fixed name, no published port
+    assert "container_name" not in svc["worker"] and "ports" not in svc["worker"]
+    for name in ("api", "worker"):
+        assert svc[name]["depends_on"]["migrate"]["condition"] == "service_completed_successfully"
+    for name in ("api", "worker", "migrate"):
+        env = svc[name]["environment"]
+        assert env["RAILQUAKE_DATABASE_URL"].startswith("postgresql+psycopg://")
+        assert env["RAILQUAKE_BROKER_URL"].startswith("redis://redis:")
+
+
 def test_health_answers_503_when_the_broker_is_down() -> None:
     from fastapi import Response
     from sqlalchemy import create_engine
