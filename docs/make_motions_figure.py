@@ -29,9 +29,9 @@ def main() -> None:
     """Draw the grid (3 levels x 8 ground classes) and print the figures."""
     cached = sum(dm._cache_path(n).is_file() for n in dm.NAMES)
     dm.generate("L2-II/G1")  # compile the numba kernels outside the timing
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     suite = dm.design_suite()
-    elapsed = time.perf_counter() - t0
+    elapsed, cpu = time.perf_counter() - t0, time.process_time() - c0
     fig, axes = plt.subplots(3, 8, figsize=(22, 9), sharex=True, layout="constrained")
     worst = 0.0
     for r, level in enumerate(dm.LEVELS):
@@ -68,7 +68,7 @@ def main() -> None:
     fig.savefig(OUT, dpi=80)
     print(f"worst misfit over 0.1-3 s: {100 * worst:.1f} %  -> {OUT}")
     how = "generated" if cached == 0 else f"loaded ({cached} of 24 from the cache)"
-    print(f"24 motions {how} in {elapsed:.2f} s (cache: {dm.cache_dir()})")
+    print(f"24 motions {how} in {elapsed:.2f} s wall, {cpu:.2f} s CPU (cache: {dm.cache_dir()})")
 
 
 if __name__ == "__main__":

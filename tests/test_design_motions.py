@@ -27,9 +27,10 @@ def suite(tmp_path_factory):
     mp.setenv("RAILQUAKE_CACHE_DIR", str(cache))
     dm.generate("L2-II/G1")  # compile the numba kernels outside the timing
     dm._MEMO.clear()  # other tests may have loaded motions in this process
-    t0 = time.perf_counter()
+    # CPU time of this process: the machine is shared, wall time depends on the neighbours
+    t0 = time.process_time()
     motions = solver.design_suite()
-    elapsed = time.perf_counter() - t0
+    elapsed = time.process_time() - t0
     yield motions, elapsed, cache
     mp.undo()
 
@@ -68,7 +69,7 @@ def test_data_file_columns_and_provenance():
 def test_suite_names_and_generation_time(suite):
     motions, elapsed, _ = suite
     assert tuple(motions) == dm.NAMES and len(motions) == 24
-    assert elapsed < 10.0, f"generating the 24 motions took {elapsed:.1f} s"
+    assert elapsed < 10.0, f"generating the 24 motions took {elapsed:.1f} s of CPU"
     m = motions["L2-I/G3"]
     assert m.name == "L2-I/G3" and m.dt == dm.DT
     assert m.meta["level"] == "L2-I" and m.meta["ground"] == "G3"
