@@ -138,6 +138,8 @@ class ResultRow(Base):
     newton_iterations: Mapped[int | None] = mapped_column(Integer, nullable=True)
     #: wall time of the solver for this case, s
     compute_s: Mapped[float | None] = mapped_column(Double, nullable=True)
+    #: CPU time of the solver for this case, s (robust to a loaded machine; the cost model's unit)
+    compute_cpu_s: Mapped[float | None] = mapped_column(Double, nullable=True)
     railquake_version: Mapped[str] = mapped_column(String(64))
     #: Result.summary() (SI units, the solver's names)
     summary: Mapped[dict[str, Any]] = mapped_column(JSON)

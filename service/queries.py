@@ -435,6 +435,7 @@ RESULT_FIELDS = (
     "dt",
     "newton_iterations",
     "compute_s",
+    "compute_cpu_s",
     "railquake_version",
 )
 

@@ -51,7 +51,9 @@ class BatchReport:
     n_written: int = 0
     skipped: str | None = None
     solver_s: float = 0.0
+    solver_cpu_s: float = 0.0
     wall_s: float = 0.0
+    cpu_s: float = 0.0
     study_done: bool = False
 
 
@@ -201,8 +203,10 @@ def _num(summary: dict[str, Any], key: str) -> float | None:
     return v if math.isfinite(v) else None
 
 
-def result_row(case_id: int, study_id: int, result: Any, compute_s: float) -> dict[str, Any]:
-    """The ``results`` row of a solver result (a dict for a bulk insert)."""
+def result_row(
+    case_id: int, study_id: int, result: Any, compute_s: float, compute_cpu_s: float | None = None
+) -> dict[str, Any]:
+    """The ``results`` row of a solver result (a dict for a bulk insert); times in s."""
     summary = {k: _finite(v) for k, v in result.summary().items()}
     status = str(summary.get("status", "ok"))
     ratio = _num(summary, "min_wheel_load_ratio")
@@ -230,6 +234,7 @@ def result_row(case_id: int, study_id: int, result: Any, compute_s: float) -> di
         "dt": _num(summary, "dt"),
         "newton_iterations": int(iters) if iters is not None else None,
         "compute_s": compute_s,
+        "compute_cpu_s": compute_cpu_s,
         "railquake_version": railquake_version(),
         "summary": summary,
         "created_at": utcnow(),
@@ -295,7 +300,7 @@ def run_batch(
     """
     from service.db import session_factory
 
-    t_wall = time.perf_counter()
+    t_wall, t_cpu = time.perf_counter(), time.process_time()
     factory = session_factory(db_url)
     report = BatchReport(study_id, batch)
     mismatch = ""
@@ -370,16 +375,17 @@ def run_batch(
     out: list[dict[str, Any]] = []
     for r in rows:
         c = CaseCoords(r.model, r.T_eq, r.w_s, r.wave, r.amplitude_gal, r.period_s)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         try:
             res = compute_case(defn, c, _record)
         except Exception as exc:
             msg = f"case {r.id} {tuple(c)}: {type(exc).__name__}: {exc}"
             _fail_study(factory, study_id, msg)
             raise BatchError(msg) from exc
-        dt_case = time.perf_counter() - t0
+        dt_case, cpu_case = time.perf_counter() - t0, time.process_time() - c0
         report.solver_s += dt_case
-        out.append(result_row(r.id, study_id, res, dt_case))
+        report.solver_cpu_s += cpu_case
+        out.append(result_row(r.id, study_id, res, dt_case, cpu_case))
     report.n_computed = len(out)
 
     if out:
@@ -399,4 +405,5 @@ def run_batch(
             )
             report.study_done = True
     report.wall_s = time.perf_counter() - t_wall
+    report.cpu_s = time.process_time() - t_cpu
     return report

@@ -38,7 +38,9 @@ class LocalReport:
     n_batches: int = 0
     n_computed: int = 0
     solver_s: float = 0.0
+    solver_cpu_s: float = 0.0
     batch_wall_s: float = 0.0
+    batch_cpu_s: float = 0.0
     wall_s: float = 0.0
     status: str = ""
     cancelled: bool = False
@@ -141,7 +143,9 @@ def run_local(
         report.reports.append(r)
         report.n_computed += r.n_computed
         report.solver_s += r.solver_s
+        report.solver_cpu_s += r.solver_cpu_s
         report.batch_wall_s += r.wall_s
+        report.batch_cpu_s += r.cpu_s
         done += r.n_written
         if on_progress:
             on_progress(done, n_cases)
