@@ -397,6 +397,13 @@ def test_errors(alice: httpx.Client, finished: dict) -> None:
     assert r.status_code == 413
     r = alice.post("/motions", data={"unit": "gal"})
     assert r.status_code == 422
+    # any body declared larger than the bound is refused before it is read
+    r = alice.post(
+        "/studies",
+        content=b"{" + b" " * 400_000 + b"}",
+        headers={"content-type": "application/json"},
+    )
+    assert r.status_code == 413
     r = alice.get(f"/studies/{finished['study']['id']}/spectra", params={"T_eq": "nan"})
     assert r.status_code == 422
 

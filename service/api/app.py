@@ -10,6 +10,7 @@ from importlib import resources
 from importlib.metadata import PackageNotFoundError
 from importlib.metadata import version as _pkg_version
 from pathlib import Path
+from typing import Any
 
 from fastapi import FastAPI, Request
 from fastapi.responses import FileResponse, JSONResponse, RedirectResponse
@@ -58,6 +59,33 @@ def open_store(settings: Settings) -> tuple[Engine, sessionmaker[Session]]:
     return engine, db.session_factory(url)
 
 
+class BodySizeLimit:
+    """ASGI middleware: 413 for a request whose declared ``Content-Length`` exceeds ``limit``
+    bytes, before its body is read (uploads are also bounded while they are read)."""
+
+    def __init__(self, app: Any, limit: int) -> None:
+        self.app = app
+        self.limit = limit
+
+    async def __call__(self, scope: Any, receive: Any, send: Any) -> None:
+        if scope["type"] == "http":
+            for name, value in scope.get("headers", ()):
+                if name == b"content-length":
+                    try:
+                        too_big = int(value) > self.limit
+                    except ValueError:
+                        too_big = False
+                    if too_big:
+                        response = JSONResponse(
+                            status_code=413,
+                            content={"detail": f"request body larger than {self.limit} bytes"},
+                        )
+                        await response(scope, receive, send)
+                        return
+                    break
+        await self.app(scope, receive, send)
+
+
 def create_app(
     settings: Settings | None = None,
     engine: Engine | None = None,
@@ -102,6 +130,8 @@ def create_app(
         # another owner's id answers exactly like a missing one
         return JSONResponse(status_code=404, content={"detail": str(exc)})
 
+    # multipart framing on top of the largest accepted file
+    app.add_middleware(BodySizeLimit, limit=settings.max_upload_bytes + 64 * 1024)
     app.include_router(routes_health.router)
     app.include_router(routes_studies.router)
     app.include_router(routes_motions.router)
