@@ -96,6 +96,21 @@ def test_dashboard_shows_correlation_heatmaps(api_stack, chromium_path, tmp_path
             )
             assert "wheel load reaches zero" in page.inner_text("#pushover-message")
             page.screenshot(path=str(tmp_path / "study.png"), full_page=True)
+            # the motions panel: the record uploaded above, its spectrum, and the upload form
+            page.locator("tr.motion-row").first.click()
+            page.locator("#motion-plot .scatterlayer .trace").first.wait_for(timeout=10_000)
+            rec = tmp_path / "rec.txt"
+            rec.write_text(
+                "\n".join(f"{0.02 * i:.2f} {50 * np.sin(0.3 * i):.3f}" for i in range(200))
+            )
+            page.set_input_files("#motion-file", str(rec))
+            page.select_option("#motion-unit", "gal")
+            page.click("#motion-upload")
+            page.wait_for_function(
+                "document.getElementById('motion-result').textContent.includes('stored')",
+                timeout=10_000,
+            )
+            assert page.locator("tr.motion-row").count() == 2
             # the form that submits a study file
             toml = tmp_path / "small.toml"
             toml.write_text(

@@ -88,6 +88,7 @@ async function checkToken() {
   }
   try {
     await loadStudies();
+    loadMotions().catch(() => null);
     $("token-status").textContent = "token accepted";
     $("token-status").className = "ok";
     return true;
@@ -412,6 +413,72 @@ async function drawHistory(c) {
     `Case ${c.id}: ${data.n_points} of ${data.n_points_full} points (dt ${fmt(data.dt_s)} s).`;
 }
 
+// ---------------------------------------------------------------- motions
+
+async function loadMotions() {
+  const page = await api("/motions?limit=50");
+  const body = $("motions-body");
+  body.innerHTML = "";
+  for (const m of page.items) {
+    const row = el("tr", { class: "motion-row", "data-motion-id": String(m.id) }, [
+      el("td", { text: String(m.id) }), el("td", { text: m.name }),
+      el("td", { text: m.source_format || "" }), el("td", { text: fmt(m.dt_s) }),
+      el("td", { text: String(m.n) }), el("td", { text: fmt(m.pga_gal) }),
+    ]);
+    row.addEventListener("click", () => drawMotion(m.id));
+    body.appendChild(row);
+  }
+  $("motions-table").hidden = page.items.length === 0;
+}
+
+async function drawMotion(id) {
+  const box = $("motion-plot");
+  let m;
+  try {
+    m = await api(`/motions/${id}`);
+  } catch (err) {
+    notice(box, describeError(err));
+    return;
+  }
+  Plotly.newPlot(box, [{
+    type: "scatter", mode: "lines", name: "Sa", x: m.spectrum.periods_s, y: m.spectrum.sa_gal,
+  }], {
+    title: { text: `Motion ${m.id}: ${m.name} (${(100 * m.spectrum.damping).toFixed(0)} % damping)` },
+    xaxis: { title: { text: "T (s)" }, type: "log" },
+    yaxis: { title: { text: "Sa (gal)" } },
+    margin: { t: 40, l: 60, r: 20, b: 50 },
+    height: 320,
+  }, { displaylogo: false, responsive: true });
+}
+
+async function uploadMotion(ev) {
+  ev.preventDefault();
+  const out = $("motion-result");
+  out.hidden = false;
+  const file = $("motion-file").files[0];
+  if (!file) {
+    out.textContent = "Choose a record file first.";
+    out.className = "message error";
+    return;
+  }
+  const form = new FormData();
+  form.append("file", file);
+  for (const [key, id] of [["format", "motion-format"], ["dt", "motion-dt"],
+    ["unit", "motion-unit"], ["name", "motion-name"]]) {
+    if ($(id).value) form.append(key, $(id).value);
+  }
+  try {
+    const m = await api("/motions", { method: "POST", body: form });
+    out.textContent = `Motion ${m.id} stored: ${m.n} samples, dt ${fmt(m.dt_s)} s, PGA ${fmt(m.pga_gal)} gal.`;
+    out.className = "message ok";
+    await loadMotions();
+    drawMotion(m.id);
+  } catch (err) {
+    out.textContent = describeError(err);
+    out.className = "message error";
+  }
+}
+
 // ---------------------------------------------------------------- pushover
 
 async function drawPushover() {
@@ -521,6 +588,7 @@ function wire() {
     a.click();
   });
   $("pushover-load").addEventListener("click", drawPushover);
+  $("motion-form").addEventListener("submit", uploadMotion);
   // Live progress of the list while any study runs.
   setInterval(() => {
     if (state.token && !document.hidden) loadStudies().catch(() => null);
