@@ -268,7 +268,6 @@ def _positive(description: str) -> Any:
 def get_spectra(
     owner: CurrentOwner,
     session: SessionDep,
-    cache: CacheDep,
     study_id: StudyId,
     model: Model | None = None,
     T_eq: Annotated[float | None, _positive("s")] = None,
@@ -278,12 +277,8 @@ def get_spectra(
     """Displacement response spectra (peak mm over the sine periods), filtered by model, T_eq
     (s), w_s (kN/m) and amplitude (gal) (the paper's Fig. 6a)."""
 
-    def compute() -> schemas.SpectraAnswer:
-        series = queries.spectra(session, owner, study_id, model, T_eq, w_s, amplitude)
-        return schemas.SpectraAnswer(series=[s.to_dict() for s in series])  # type: ignore[misc]
-
-    key = (*results_state(session, owner, study_id), "spectra", model, T_eq, w_s, amplitude)
-    return cache.get_or_compute(key, compute)
+    series = queries.spectra(session, owner, study_id, model, T_eq, w_s, amplitude)
+    return schemas.SpectraAnswer(series=[s.to_dict() for s in series])  # type: ignore[misc]
 
 
 @router.get(
