@@ -53,6 +53,11 @@ function fmt(x, digits = 3) {
   return Number.isInteger(x) ? String(x) : x.toPrecision(digits);
 }
 
+// Text for plotly titles and labels: plotly reads a few HTML tags in them, so escape user text.
+function plain(text) {
+  return String(text).replace(/&/g, "&amp;").replace(/</g, "&lt;").replace(/>/g, "&gt;");
+}
+
 function el(tag, attrs = {}, children = []) {
   const e = document.createElement(tag);
   for (const [k, v] of Object.entries(attrs)) {
@@ -298,7 +303,7 @@ async function drawRatios(s) {
     x: g.w_s, y: g.ratio[i],
   }));
   Plotly.newPlot(box, traces, {
-    title: { text: `${motion}: simplified / detailed` },
+    title: { text: `${plain(motion)}: simplified / detailed` },
     xaxis: { title: { text: "w_s (kN/m)" } },
     yaxis: { title: { text: "displacement ratio" } },
     shapes: [{ type: "line", xref: "paper", x0: 0, x1: 1, y0: 1, y1: 1, line: { dash: "dot" } }],
@@ -399,7 +404,7 @@ async function drawHistory(c) {
     yaxis: "y" + (units.indexOf(data.series[n].unit) + 1 === 1 ? "" : units.indexOf(data.series[n].unit) + 1),
   }));
   const layout = {
-    title: { text: `Case ${c.id}: ${c.model}, T_eq ${c.T_eq} s, w_s ${c.w_s} kN/m, ${c.wave}` },
+    title: { text: plain(`Case ${c.id}: ${c.model}, T_eq ${c.T_eq} s, w_s ${c.w_s} kN/m, ${c.wave}`) },
     grid: { rows: units.length, columns: 1, pattern: "coupled" },
     height: 220 * units.length + 80,
     margin: { t: 40, l: 70, r: 20, b: 50 },
@@ -443,7 +448,7 @@ async function drawMotion(id) {
   Plotly.newPlot(box, [{
     type: "scatter", mode: "lines", name: "Sa", x: m.spectrum.periods_s, y: m.spectrum.sa_gal,
   }], {
-    title: { text: `Motion ${m.id}: ${m.name} (${(100 * m.spectrum.damping).toFixed(0)} % damping)` },
+    title: { text: `Motion ${m.id}: ${plain(m.name)} (${(100 * m.spectrum.damping).toFixed(0)} % damping)` },
     xaxis: { title: { text: "T (s)" }, type: "log" },
     yaxis: { title: { text: "Sa (gal)" } },
     margin: { t: 40, l: 60, r: 20, b: 50 },
