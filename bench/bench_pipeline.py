@@ -82,7 +82,7 @@ def _measure(url: str, sid: int, wall: float, procs: int, cpu: float) -> dict[st
     from sqlalchemy import func, select
 
     from service import db
-    from service.models import ResultRow, Study
+    from service.models import Case, ResultRow, Study
 
     with db.session_factory(url)() as s:
         st = s.get(Study, sid)
@@ -92,7 +92,19 @@ def _measure(url: str, sid: int, wall: float, procs: int, cpu: float) -> dict[st
             ).where(ResultRow.study_id == sid)
         ).one()
         assert st.status == "done" and n == st.n_cases, (st.status, n, st.n_cases)
+        per_batch = sorted(
+            float(v)
+            for v in s.scalars(
+                select(func.sum(ResultRow.compute_cpu_s))
+                .join(Case, Case.id == ResultRow.case_id)
+                .where(ResultRow.study_id == sid)
+                .group_by(Case.batch)
+            )
+        )
     return {
+        "batch_min": per_batch[0],
+        "batch_median": per_batch[len(per_batch) // 2],
+        "batch_max": per_batch[-1],
         "cases": n,
         "batches": st.n_batches,
         "wall_s": wall,
@@ -204,6 +216,8 @@ def _line(label: str, m: dict[str, float]) -> str:
         f"{m['cases_per_s']:6.0f} cases/s, solver {m['solver_s']:6.2f} s, not in solver "
         f"{100 * m['non_solver_share']:5.1f} % of wall x procs | CPU {m['cpu_s']:6.2f} s, "
         f"solver {m['solver_cpu_s']:6.2f} s, not in solver {100 * m['non_solver_cpu_share']:4.1f} %"
+        f" | batch solver CPU min/median/max {m['batch_min']:.2f}/{m['batch_median']:.2f}/"
+        f"{m['batch_max']:.2f} s"
     )
 
 
@@ -211,6 +225,7 @@ def main() -> None:
     """Run the benchmark and print its figures."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--no-celery", action="store_true", help="skip the Celery run")
+    ap.add_argument("--only-celery", action="store_true", help="only the Celery run")
     args = ap.parse_args()
     os.environ.setdefault("RAILQUAKE_CODE_FINGERPRINT", "false")  # shared, edited source tree
     with tempfile.TemporaryDirectory(prefix="railquake-bench-") as d:
@@ -219,14 +234,18 @@ def main() -> None:
         from service.settings import get_settings
 
         st = get_settings()
+        from worker.local import warm_up
+
+        warm_up({"simplified"})  # the kernels are loaded before timing (a warm node)
         print(f"railquake pipeline benchmark: Table 1 sine suite, simplified model; "
               f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f}; batch target "
               f"{st.batch_target_seconds} s")  # fmt: skip
-        one = run_local(1, tmp)
-        print(_line("local, 1 process", one), flush=True)
-        two = run_local(2, tmp)
-        print(_line("local, 2 processes", two), flush=True)
-        print(f"local scaling 2 vs 1 processes: {one['wall_s'] / two['wall_s']:.2f}x")
+        if not args.only_celery:
+            one = run_local(1, tmp)
+            print(_line("local, 1 process", one), flush=True)
+            two = run_local(2, tmp)
+            print(_line("local, 2 processes", two), flush=True)
+            print(f"local scaling 2 vs 1 processes: {one['wall_s'] / two['wall_s']:.2f}x")
         if not args.no_celery:
             cel = run_celery(2, tmp)
             print(_line("celery, 2 worker processes", cel), flush=True)

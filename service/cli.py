@@ -112,6 +112,9 @@ def worker(
     if not url:
         raise ValueError("no broker: give --broker URL or set RAILQUAKE_BROKER_URL")
     db.get_engine()  # migrate (or fail) before taking tasks
+    from worker.local import warm_up
+
+    warm_up({"simplified", "detailed"})  # load the numba kernels once, before the pool forks
     argv = ["worker", "-Q", st.celery_queue, "--loglevel", loglevel, "--pool", pool]
     argv += ["--concurrency", str(concurrency or os.cpu_count() or 1), "--without-gossip"]
     argv += ["--without-mingle", "--without-heartbeat"]

@@ -24,6 +24,8 @@ from service.settings import get_settings
 MIGRATIONS_DIR = Path(__file__).resolve().parents[1] / "migrations"
 
 _engines: dict[str, Engine] = {}
+#: URLs whose schema this process (or the parent it was forked from) found up to date
+_verified: set[str] = set()
 _factories: dict[str, sessionmaker[Session]] = {}
 _lock = threading.Lock()
 
@@ -67,10 +69,11 @@ def get_engine(url: str | None = None, upgrade_schema: bool | None = None) -> En
             _engines[url] = engine
             _factories[url] = sessionmaker(engine, expire_on_commit=False)
             do_upgrade = get_settings().auto_upgrade if upgrade_schema is None else upgrade_schema
-            if do_upgrade:
+            if do_upgrade and url not in _verified:
                 try:
                     if current_revision(engine) != head_revision():
                         upgrade(url, engine=engine)
+                    _verified.add(url)
                 except Exception:
                     del _engines[url]
                     del _factories[url]
@@ -101,12 +104,15 @@ def session_scope(url: str | None = None) -> Iterator[Session]:
 
 def dispose_engines(close: bool = True) -> None:
     """Forget every engine of this process (``close=False`` in a forked child: leave the parent's
-    connections alone)."""
+    connections alone; the schema check already done is kept). ``close=True`` also forgets which
+    schemas were found up to date."""
     with _lock:
         for engine in _engines.values():
             engine.dispose(close=close)
         _engines.clear()
         _factories.clear()
+        if close:
+            _verified.clear()
 
 
 def _alembic_config(url: str):  # type: ignore[no-untyped-def]

@@ -44,12 +44,13 @@ class Settings(BaseSettings):
     batch_min_seconds: float = Field(default=0.5, gt=0)
     #: upper bound on cases in one batch
     batch_max_cases: int = Field(default=5000, ge=1)
-    #: cost model: seconds per solver step, simplified model (measured ~0.21 us on this machine)
-    cost_per_step_simplified: float = Field(default=2.5e-7, gt=0)
+    #: cost model: seconds per solver step, simplified model (measured: ~0.05 us on average
+    #: over the paper's sine suite, most of it elastic; ~0.2 us strongly nonlinear)
+    cost_per_step_simplified: float = Field(default=5e-8, gt=0)
     #: cost model: seconds per solver step, detailed model (measured ~7.3 us on this machine)
     cost_per_step_detailed: float = Field(default=7.5e-6, gt=0)
     #: cost model: fixed seconds per case (motion construction, bookkeeping)
-    cost_per_case: float = Field(default=2e-4, ge=0)
+    cost_per_case: float = Field(default=3e-5, ge=0)
     #: apply pending migrations automatically when a database is first used
     auto_upgrade: bool = True
     #: record a fingerprint of the solver's sources in the version (see railquake_version)

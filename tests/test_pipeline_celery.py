@@ -78,8 +78,8 @@ def test_celery_worker_killed_mid_study(pg_url, redis_url, celery_queue, rq_env,
         broker_url=redis_url,
         celery_queue=celery_queue,
         broker_visibility_timeout=VISIBILITY_S,
-        batch_target_seconds=0.3,
-        batch_min_seconds=0.2,
+        batch_target_seconds=0.06,
+        batch_min_seconds=0.04,
         # other engineers edit solver/ in this shared tree while the test runs: without this, a
         # worker started later would (rightly) refuse the study as another code version
         code_fingerprint="false",

@@ -42,7 +42,7 @@ def stored_peaks(url: str, sid: int) -> dict[tuple, tuple[float, str]]:
 
 
 def test_pool_results_equal_direct_solver_calls(rq_env, sqlite_url):
-    rq_env(batch_target_seconds=0.05, batch_min_seconds=0.01)  # many batches, several writers
+    rq_env(batch_target_seconds=0.01, batch_min_seconds=0.002)  # many batches, several writers
     owner = get_settings().local_owner
     defn = definition()
     with db.session_factory(sqlite_url)() as s:
@@ -80,7 +80,7 @@ def test_inline_equals_pool_and_solver_dt_is_used(rq_env, sqlite_url):
 
 
 def test_cancel_stops_pending_batches(rq_env, sqlite_url):
-    rq_env(batch_target_seconds=0.05, batch_min_seconds=0.01)
+    rq_env(batch_target_seconds=0.01, batch_min_seconds=0.002)
     owner = get_settings().local_owner
     defn = definition(
         structure={"T_eq": [0.5, 1.0, 1.5, 2.0], "w_s": [18, 100, 350]},

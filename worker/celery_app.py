@@ -1,12 +1,13 @@
 """The Celery application: broker from the settings (``RAILQUAKE_BROKER_URL``, Redis), no result
 backend (results go to the SQL store), late acknowledgement.
 
-Reliability: ``task_acks_late`` + ``task_reject_on_worker_lost`` + prefetch 1, so a batch whose
-worker dies (SIGKILL, OOM, a lost node) is not lost: Redis keeps it as unacknowledged and gives
-it to another worker once ``RAILQUAKE_BROKER_VISIBILITY_TIMEOUT`` seconds have passed since it
-was delivered (a worker sweeps for such messages when it starts and every few seconds). A batch
-longer than the visibility timeout would be delivered twice, which is harmless (idempotent
-writes) but wasteful: keep the timeout well above a batch's duration (~1 s by default).
+Reliability: ``task_acks_late`` + ``task_reject_on_worker_lost`` + prefetch 2 a process, so a
+batch whose worker dies (SIGKILL, OOM, a lost node) is not lost: Redis keeps it as
+unacknowledged and gives it to another worker once ``RAILQUAKE_BROKER_VISIBILITY_TIMEOUT``
+seconds have passed since it was delivered (a worker sweeps for such messages when it starts and
+every few seconds). A batch longer than the visibility timeout would be delivered twice, which
+is harmless (idempotent writes) but wasteful: keep the timeout well above a batch's duration
+(~1 s by default).
 
 ``app`` is the module-level application (``celery -A worker.celery_app worker``);
 :func:`get_app` returns one for another broker URL.
@@ -31,7 +32,9 @@ def make_app(broker_url: str | None = None) -> Celery:
     app.conf.update(
         task_acks_late=True,
         task_reject_on_worker_lost=True,
-        worker_prefetch_multiplier=1,
+        # 2: each pool process has its next batch at hand when it acknowledges one (with 1, the
+        # Redis transport leaves a process idle for up to its polling interval between batches)
+        worker_prefetch_multiplier=2,
         task_ignore_result=True,
         result_backend=None,
         task_serializer="json",
