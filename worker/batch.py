@@ -410,8 +410,11 @@ def run_batch(
     if out:
         with factory() as s, s.begin():
             report.n_written = upsert_results(s, out)
+            # every case of the batch has a result now (stored earlier or just now)
             s.execute(
-                update(Case).where(Case.id.in_([r["case_id"] for r in out])).values(status="done")
+                update(Case)
+                .where(Case.study_id == study_id, Case.batch == batch, Case.status == "pending")
+                .values(status="done")
             )
     # counted after our commit: the last batch to commit sees every result
     with factory() as s, s.begin():
