@@ -69,7 +69,10 @@ def test_dashboard_shows_correlation_heatmaps(api_stack, chromium_path, tmp_path
             row = page.locator(f'tr.study-row[data-study-id="{sid}"]')
             row.wait_for(timeout=15_000)
             assert "100 %" in row.inner_text()
-            assert page.inner_text("#token-status") == "token accepted"
+            page.wait_for_function(
+                "document.getElementById('token-status').textContent === 'token accepted'",
+                timeout=10_000,
+            )
             row.click()
             for amp in (50, 200):
                 # plotly draws a heatmap trace as an <image> inside g.hm of the heatmap layer
@@ -80,7 +83,7 @@ def test_dashboard_shows_correlation_heatmaps(api_stack, chromium_path, tmp_path
             assert cell_text >= 4  # one value label per T_eq x w_s cell
             page.locator("#spectra-plot .scatterlayer .trace").first.wait_for(timeout=10_000)
             assert page.locator("#spectra-plot .scatterlayer .trace").count() == 2
-            assert page.locator("#cases-body tr").count() > 0
+            page.locator("#cases-body tr").first.wait_for(timeout=10_000)
             # the displacement-ratio chart of the record: one line per T_eq
             page.locator("#ratio-plot .scatterlayer .trace").first.wait_for(timeout=10_000)
             assert page.locator("#ratio-plot .scatterlayer .trace").count() == 2
@@ -110,7 +113,9 @@ def test_dashboard_shows_correlation_heatmaps(api_stack, chromium_path, tmp_path
                 "document.getElementById('motion-result').textContent.includes('stored')",
                 timeout=10_000,
             )
-            assert page.locator("tr.motion-row").count() == 2
+            page.wait_for_function(
+                "document.querySelectorAll('tr.motion-row').length === 2", timeout=10_000
+            )
             # the form that submits a study file
             toml = tmp_path / "small.toml"
             toml.write_text(
