@@ -164,6 +164,10 @@ def study_run(
     defn = load_definition(file)
     url = broker or st.broker_url
     n_workers = workers or st.local_workers or os.cpu_count() or 1
+    if url:
+        from worker.celery_app import check_broker
+
+        check_broker(url)  # before storing a study nobody could run
     with _session() as s:
         study = execution.create_study(
             s, _owner(), defn, workers_hint=n_workers, executor="celery" if url else "local"

@@ -147,10 +147,15 @@ def pending_batches(session: Session, study_id: int) -> list[int]:
 
 
 def dispatch_celery(session: Session, study: Study, broker_url: str | None = None) -> int:
-    """Send one Celery task per pending batch of ``study``; return the number sent."""
-    from worker.celery_app import get_app
+    """Send one Celery task per pending batch of ``study``; return the number sent.
+
+    Raises RuntimeError when the broker is unreachable (checked first; a failure half-way marks
+    the study failed).
+    """
+    from worker.celery_app import check_broker, get_app
 
     app = get_app(broker_url)
+    check_broker(broker_url)
     batches = pending_batches(session, study.id)
     study.executor = "celery"
     if study.status in ("cancelled", "failed"):
@@ -159,8 +164,17 @@ def dispatch_celery(session: Session, study: Study, broker_url: str | None = Non
         study.finished_at = None
     session.commit()
     queue = get_settings().celery_queue
-    for b in batches:
-        app.send_task("railquake.run_batch", args=[study.id, b, study.definition_hash], queue=queue)
+    try:
+        for b in batches:
+            app.send_task(
+                "railquake.run_batch", args=[study.id, b, study.definition_hash], queue=queue
+            )
+    except Exception as exc:
+        msg = f"dispatch to the broker failed: {type(exc).__name__}: {exc}"
+        study.status = "failed"
+        study.error = msg
+        session.commit()
+        raise RuntimeError(msg) from None
     return len(batches)
 
 
@@ -173,9 +187,14 @@ def submit_study(
     """Create the study and, when a broker is configured (argument or settings), dispatch it.
 
     Without a broker the study stays queued: run it with :func:`run_local` (the CLI) or
-    :func:`start_local_background`.
+    :func:`start_local_background`. An unreachable broker raises RuntimeError before anything is
+    stored.
     """
     url = broker_url or get_settings().broker_url
+    if url:
+        from worker.celery_app import check_broker
+
+        check_broker(url)  # before storing a study nobody could run (RuntimeError)
     study = create_study(session, owner, defn, executor="celery" if url else "local")
     if url:
         dispatch_celery(session, study, url)

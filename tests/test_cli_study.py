@@ -72,10 +72,12 @@ def test_study_run_show_export_report(cli, tmp_path):
         (("study", "run", "/no/such/file.toml"), "cannot read the study file"),
         (("study", "export", "42", "--csv", "/tmp/x"), "error: study 42: not found"),
         (("worker",), "error: no broker"),
+        (("study", "run", "EXAMPLE", "--broker", "redis://127.0.0.1:1/0"), "unreachable"),
     ],
 )
 def test_errors_are_one_line(cli, args, message):
-    r = cli(*args)
+    example = str(REPO / "examples" / "quick.toml")
+    r = cli(*(example if a == "EXAMPLE" else a for a in args))
     assert r.exit_code == 1
     assert message in r.output
     assert "Traceback" not in r.output and len(r.output.strip().splitlines()) == 1
@@ -91,6 +93,15 @@ def test_bad_study_file_names_the_field(cli, tmp_path):
     f.write_text(STUDY.replace('name = "cli"', 'name = "cli"\nmodels = ["simplified"] * 2'))
     r = cli("study", "run", str(f))
     assert r.exit_code == 1 and "not valid TOML" in r.output
+
+
+def test_broker_error_stores_no_study(cli, tmp_path):
+    f = tmp_path / "s.toml"
+    f.write_text(STUDY)
+    r = cli("study", "run", str(f), "--broker", "redis://:pw@127.0.0.1:1/0")
+    assert r.exit_code == 1 and "pw" not in r.output  # the password is not printed
+    r = cli("study", "list")
+    assert "(0 of 0)" in r.output
 
 
 def test_too_large_study_is_refused(cli, tmp_path, rq_env):

@@ -164,3 +164,32 @@ def test_celery_worker_killed_mid_study(pg_url, redis_url, celery_queue, rq_env,
     assert local_peaks == celery_peaks
     text = log.read_text(errors="replace")
     assert "Traceback" not in text, text[-3000:]
+
+
+def test_cli_study_run_through_celery(pg_url, redis_url, celery_queue, rq_env, tmp_path):
+    """`railquake study run FILE --broker URL` with a real worker: progress to done."""
+    from typer.testing import CliRunner
+
+    from service.cli import app
+
+    rq_env(database_url=pg_url, celery_queue=celery_queue, code_fingerprint="false")
+    env = {k: v for k, v in os.environ.items() if not k.startswith("RAILQUAKE_")}
+    env.update(
+        RAILQUAKE_DATABASE_URL=pg_url,
+        RAILQUAKE_BROKER_URL=redis_url,
+        RAILQUAKE_CELERY_QUEUE=celery_queue,
+        RAILQUAKE_DATA_DIR=str(tmp_path / "data"),
+        RAILQUAKE_CODE_FINGERPRINT="false",
+    )
+    f = tmp_path / "s.toml"
+    f.write_text(
+        'name = "cli-celery"\n[structure]\nT_eq = [0.5, 1.0]\nw_s = [18, 350]\n'
+        "[suites.sine]\nperiods = [0.5, 1.0, 2.0]\namplitudes_gal = [200]\n"
+    )
+    worker = start_worker(env, tmp_path / "worker.log")
+    try:
+        r = CliRunner().invoke(app, ["study", "run", str(f), "--broker", redis_url])
+    finally:
+        stop(worker)
+    assert r.exit_code == 0, r.output
+    assert "dispatched to Celery" in r.output and ": done, 12/12 results" in r.output

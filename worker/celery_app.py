@@ -63,6 +63,25 @@ def get_app(broker_url: str | None = None) -> Celery:
     return _apps[url]
 
 
+def check_broker(broker_url: str | None = None, timeout: float = 3.0) -> None:
+    """Raise RuntimeError (one line, naming the URL) when the broker cannot be reached."""
+    app = get_app(broker_url)
+    url = app.conf.broker_url
+    try:
+        with app.connection_for_write() as conn:
+            conn.ensure_connection(max_retries=1, timeout=timeout)
+    except Exception as exc:  # kombu/redis raise several unrelated types
+        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise RuntimeError(f"broker {_safe(url)} unreachable: {msg}") from None
+
+
+def _safe(url: str) -> str:
+    """``url`` without its password."""
+    from kombu.utils.url import maybe_sanitize_url
+
+    return str(maybe_sanitize_url(url))
+
+
 @worker_process_init.connect
 def _forget_parent_engines(**_kwargs: object) -> None:
     """A forked pool process must not share the parent's database connections."""
