@@ -1,4 +1,4 @@
-"""`railquake serve` (the HTTP API under uvicorn) and `railquake token create NAME` (API tokens)."""
+"""`railquake serve` (the HTTP API under uvicorn) and `railquake token create|list|revoke`."""
 
 from __future__ import annotations
 
@@ -28,6 +28,45 @@ def token_create(
     typer.echo(
         f"(token {name!r} for owner {owner or name!r}; it is shown only this once)", err=True
     )
+
+
+@token_app.command("list")
+def token_list(
+    owner: str | None = typer.Option(None, "--owner", help="only this owner's tokens"),
+) -> None:
+    """List the stored tokens (id, name, owner, created, last used); never the tokens."""
+    from sqlalchemy import select
+
+    from service import db
+    from service.models import ApiToken
+
+    with db.session_scope() as session:
+        q = select(ApiToken).order_by(ApiToken.id)
+        if owner:
+            q = q.where(ApiToken.owner == owner)
+        rows = session.scalars(q).all()
+        for r in rows:
+            used = r.last_used_at.isoformat(timespec="seconds") if r.last_used_at else "never"
+            typer.echo(
+                f"{r.id}\t{r.name}\t{r.owner}\t{r.created_at.isoformat(timespec='seconds')}\t{used}"
+            )
+
+
+@token_app.command("revoke")
+def token_revoke(
+    token_id: int = typer.Argument(..., help="the token's id (see `railquake token list`)"),
+) -> None:
+    """Delete a token: requests with it answer 401 from now on."""
+    from service import db
+    from service.models import ApiToken
+
+    with db.session_scope() as session:
+        row = session.get(ApiToken, token_id)
+        if row is None:
+            typer.echo(f"error: token_id: no token with id {token_id}", err=True)
+            raise typer.Exit(2)
+        session.delete(row)
+    typer.echo(f"revoked token {token_id}")
 
 
 def serve(

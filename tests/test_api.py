@@ -507,3 +507,18 @@ def test_cli_token_create(api_stack, monkeypatch) -> None:  # type: ignore[no-un
     assert token.startswith("rq_")
     r = httpx.get(api_stack.base_url + "/studies", headers={"Authorization": f"Bearer {token}"})
     assert r.status_code == 200
+    monkeypatch.setenv("RAILQUAKE_DATABASE_URL", api_stack.db_url)
+    reset_settings()
+    try:
+        listed = CliRunner().invoke(app, ["token", "list", "--owner", "dave"])
+        assert listed.exit_code == 0 and token not in listed.output
+        (line,) = listed.stdout.strip().splitlines()
+        token_id = line.split("\t")[0]
+        assert line.split("\t")[1:3] == ["laptop", "dave"]
+        revoked = CliRunner().invoke(app, ["token", "revoke", token_id])
+        assert revoked.exit_code == 0, revoked.output
+        assert CliRunner().invoke(app, ["token", "revoke", token_id]).exit_code == 2
+    finally:
+        reset_settings()
+    r = httpx.get(api_stack.base_url + "/studies", headers={"Authorization": f"Bearer {token}"})
+    assert r.status_code == 401
