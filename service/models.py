@@ -141,7 +141,8 @@ class ResultRow(Base):
     #: CPU time of the solver for this case, s (robust to a loaded machine; the cost model's unit)
     compute_cpu_s: Mapped[float | None] = mapped_column(Double, nullable=True)
     railquake_version: Mapped[str] = mapped_column(String(64))
-    #: Result.summary() (SI units, the solver's names)
+    #: the Result.summary() entries that have no column (SI units, the solver's names);
+    #: worker.batch.full_summary / queries.get_case give the whole summary back
     summary: Mapped[dict[str, Any]] = mapped_column(JSON)
     created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
 

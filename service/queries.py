@@ -32,6 +32,7 @@ from sqlalchemy.orm import Session
 
 from service.execution import NotFound, get_owned_study
 from service.models import Case, MotionRow, ResultRow, Study
+from worker.batch import full_summary
 
 __all__ = [
     "NotFound",
@@ -478,7 +479,7 @@ def _case_info(c: Case, r: ResultRow | None, with_summary: bool = False) -> Case
         c.period_s,
         c.status,
         res,
-        r.summary if (with_summary and r is not None) else None,
+        full_summary(r) if (with_summary and r is not None) else None,
     )
 
 

@@ -76,7 +76,16 @@ def test_inline_equals_pool_and_solver_dt_is_used(rq_env, sqlite_url):
     assert pa == pb and len(pa) == 12
     with db.session_factory(sqlite_url)() as s:
         dts = set(s.scalars(select(ResultRow.dt).where(ResultRow.study_id == a.id)))
-    assert dts == {0.002}
+        assert dts == {0.002}
+        # the stored summary (columns + JSON) is the solver's Result.summary()
+        cases, _ = queries.list_cases(s, owner, a.id, limit=1)
+        c = queries.get_case(s, owner, a.id, cases[0].id)
+        ref = solver.run_simplified(
+            solver.Structure(c.T_eq, c.w_s),
+            solver.Motion.sine(c.period_s, c.amplitude_gal),
+            dt=0.002,
+        ).summary()
+        assert c.summary == ref
 
 
 def test_cancel_stops_pending_batches(rq_env, sqlite_url):

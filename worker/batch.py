@@ -12,6 +12,7 @@ deterministically from the study definition (the API uses it for time histories)
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import time
 from collections.abc import Callable
@@ -191,21 +192,16 @@ def compute_case(
 # ----------------------------------------------------------------------------- storage
 _INF = float("inf")
 
+RESULT_COLUMNS = (
+    "case_id", "study_id", "status", "wheel_unloaded", "max_disp_m", "residual_disp_m",
+    "max_abs_acc_m_s2", "max_force_n", "max_flange_force_n", "max_creep_force_n",
+    "min_wheel_load_ratio", "n_steps", "dt", "newton_iterations", "compute_s", "compute_cpu_s",
+    "railquake_version", "summary", "created_at",
+)  # fmt: skip
 
-def result_row(
-    case_id: int,
-    study_id: int,
-    result: Any,
-    compute_s: float,
-    compute_cpu_s: float | None = None,
-    version: str | None = None,
-    now: Any = None,
-) -> dict[str, Any]:
-    """The ``results`` row of a solver result, keyed by column name (for a bulk insert).
 
-    Times in s; ``version`` and ``now`` default to :func:`railquake_version` and the current
-    time (a batch passes them once for all its rows). Non-finite floats become None (NULL).
-    """
+def _outcome(result: Any) -> tuple[dict[str, Any], str, bool]:
+    """(summary with non-finite floats as None, status, wheel_unloaded) of a solver result."""
     summary = result.summary()
     for k, v in summary.items():
         if v.__class__ is float and (v != v or v == _INF or v == -_INF):
@@ -219,35 +215,108 @@ def result_row(
         or g("unloaded_time_s") is not None
         or (ratio is not None and ratio <= 0.0)
     )
-    return {
-        "case_id": case_id,
-        "study_id": study_id,
-        "status": status,
-        "wheel_unloaded": bool(unloaded),
-        "max_disp_m": g("max_disp_m") or 0.0,
-        "residual_disp_m": g("residual_disp_m"),
-        "max_abs_acc_m_s2": g("max_abs_acc_m_s2"),
-        "max_force_n": g("max_force_N"),
-        "max_flange_force_n": g("max_flange_force_N"),
-        "max_creep_force_n": g("max_creep_force_N"),
-        "min_wheel_load_ratio": ratio,
-        "n_steps": g("n_steps"),
-        "dt": g("dt"),
-        "newton_iterations": g("newton_iterations"),
-        "compute_s": compute_s,
-        "compute_cpu_s": compute_cpu_s,
-        "railquake_version": version or railquake_version(),
-        "summary": summary,
-        "created_at": now or utcnow(),
-    }
+    return summary, status, bool(unloaded)
 
 
-RESULT_COLUMNS = (
-    "case_id", "study_id", "status", "wheel_unloaded", "max_disp_m", "residual_disp_m",
-    "max_abs_acc_m_s2", "max_force_n", "max_flange_force_n", "max_creep_force_n",
-    "min_wheel_load_ratio", "n_steps", "dt", "newton_iterations", "compute_s", "compute_cpu_s",
-    "railquake_version", "summary", "created_at",
-)  # fmt: skip
+#: summary keys stored as columns (solver name -> column name); the JSON summary keeps the rest
+SUMMARY_COLUMNS = {
+    "status": "status",
+    "max_disp_m": "max_disp_m",
+    "residual_disp_m": "residual_disp_m",
+    "max_abs_acc_m_s2": "max_abs_acc_m_s2",
+    "max_force_N": "max_force_n",
+    "max_flange_force_N": "max_flange_force_n",
+    "max_creep_force_N": "max_creep_force_n",
+    "min_wheel_load_ratio": "min_wheel_load_ratio",
+    "n_steps": "n_steps",
+    "dt": "dt",
+    "newton_iterations": "newton_iterations",
+}
+
+
+def _extras(summary: dict[str, Any]) -> dict[str, Any]:
+    """The summary entries that have no column (or whose value is None), for the JSON column."""
+    cols = SUMMARY_COLUMNS
+    return {k: v for k, v in summary.items() if k not in cols or v is None}
+
+
+def full_summary(row: Any) -> dict[str, Any]:
+    """Result.summary() of a stored result: its column-backed values merged with its JSON.
+
+    ``row`` is a ResultRow (attribute names as the solver's: ``max_force_N``).
+    """
+    out = {k: getattr(row, k) for k in SUMMARY_COLUMNS if getattr(row, k) is not None}
+    out.update(row.summary or {})
+    return out
+
+
+def _values(
+    case_id: int,
+    study_id: int,
+    result: Any,
+    compute_s: float,
+    compute_cpu_s: float | None,
+    version: str,
+    summary_out: Callable[[dict[str, Any]], Any],
+    stamp: Any,
+) -> tuple[Any, ...]:
+    """The column values of a result row, in :data:`RESULT_COLUMNS` order (the JSON summary
+    holds only what has no column: see :func:`full_summary`)."""
+    summary, status, unloaded = _outcome(result)
+    g = summary.get
+    return (
+        case_id, study_id, status, unloaded, g("max_disp_m") or 0.0, g("residual_disp_m"),
+        g("max_abs_acc_m_s2"), g("max_force_N"), g("max_flange_force_N"), g("max_creep_force_N"),
+        g("min_wheel_load_ratio"), g("n_steps"), g("dt"), g("newton_iterations"), compute_s,
+        compute_cpu_s, version, summary_out(_extras(summary)), stamp,
+    )  # fmt: skip
+
+
+def result_row(
+    case_id: int,
+    study_id: int,
+    result: Any,
+    compute_s: float,
+    compute_cpu_s: float | None = None,
+    version: str | None = None,
+    now: Any = None,
+) -> dict[str, Any]:
+    """The ``results`` row of a solver result, keyed by column name (for :func:`upsert_results`).
+
+    Times in s; ``version`` and ``now`` default to :func:`railquake_version` and the current
+    time. Non-finite floats become None (NULL).
+    """
+    vals = _values(
+        case_id, study_id, result, compute_s, compute_cpu_s, version or railquake_version(),
+        lambda d: d, now or utcnow(),
+    )  # fmt: skip
+    return dict(zip(RESULT_COLUMNS, vals, strict=True))
+
+
+def _fast_dialect(session_or_dialect: Any) -> str | None:
+    name = getattr(session_or_dialect, "name", None)
+    return name if name in ("sqlite", "postgresql") else None
+
+
+def _insert_sql(dialect_name: str) -> str:
+    ph = "?" if dialect_name == "sqlite" else "%s"
+    return (
+        f"INSERT INTO results ({', '.join(RESULT_COLUMNS)}) "
+        f"VALUES ({', '.join([ph] * len(RESULT_COLUMNS))}) ON CONFLICT (case_id) DO NOTHING"
+    )
+
+
+def _insert_values(session: Session, params: list[tuple[Any, ...]]) -> int:
+    """Run the driver-level insert of prepared tuples (summary as JSON text, timestamp in the
+    driver's form); return the rows really inserted (both drivers sum executemany's rowcount)."""
+    conn = session.connection()
+    res = conn.exec_driver_sql(_insert_sql(conn.dialect.name), params)
+    return int(res.rowcount)
+
+
+def _stamp(dialect: Any, t: Any) -> Any:
+    to_db = ResultRow.__table__.c.created_at.type.bind_processor(dialect)
+    return to_db(t) if to_db else t
 
 
 def upsert_results(session: Session, rows: list[dict[str, Any]]) -> int:
@@ -255,15 +324,13 @@ def upsert_results(session: Session, rows: list[dict[str, Any]]) -> int:
     one; return the number of rows written.
 
     On SQLite and PostgreSQL this is one ``INSERT ... ON CONFLICT (case_id) DO NOTHING`` run by
-    the driver's executemany on prepared tuples (the summary serialised once here): it costs
-    ~10 us a row instead of ~25 us through SQLAlchemy's per-row parameter processing. Both
-    drivers report the rows really inserted as the executemany's rowcount.
+    the driver's executemany on prepared tuples (the summary serialised once here), which costs
+    less than half of SQLAlchemy's per-row parameter processing.
     """
     if not rows:
         return 0
-    conn = session.connection()
-    dialect = conn.dialect
-    if dialect.name not in ("sqlite", "postgresql"):
+    dialect = session.connection().dialect
+    if _fast_dialect(dialect) is None:
         existing = set(
             session.scalars(
                 select(ResultRow.case_id).where(ResultRow.case_id.in_([r["case_id"] for r in rows]))
@@ -273,25 +340,17 @@ def upsert_results(session: Session, rows: list[dict[str, Any]]) -> int:
         if fresh:
             session.execute(ResultRow.__table__.insert(), fresh)
         return len(fresh)
-    ph = "?" if dialect.name == "sqlite" else "%s"
-    sql = (
-        f"INSERT INTO results ({', '.join(RESULT_COLUMNS)}) "
-        f"VALUES ({', '.join([ph] * len(RESULT_COLUMNS))}) ON CONFLICT (case_id) DO NOTHING"
-    )
-    to_db = ResultRow.__table__.c.created_at.type.bind_processor(dialect)
-    dumps = json.dumps
     plain = RESULT_COLUMNS[:-2]
-    stamps: dict[Any, Any] = {}  # a batch's rows share one timestamp: convert it once
+    stamps: dict[Any, Any] = {}
     params = []
     for r in rows:
         t = r["created_at"]
         if t not in stamps:
-            stamps[t] = to_db(t) if to_db else t
+            stamps[t] = _stamp(dialect, t)
         params.append(
-            tuple([r[c] for c in plain]) + (dumps(r["summary"], allow_nan=False), stamps[t])
+            tuple([r[c] for c in plain]) + (json.dumps(r["summary"], allow_nan=False), stamps[t])
         )
-    res = conn.exec_driver_sql(sql, params)
-    return int(res.rowcount)
+    return _insert_values(session, params)
 
 
 def _fail_study(session_factory: Callable[[], Session], study_id: int, message: str) -> None:
@@ -390,10 +449,15 @@ def run_batch(
             raise ValueError(f"record:{mid}: the stored motion is missing")
         return records[mid]
 
-    out: list[dict[str, Any]] = []
     version, now = railquake_version(), utcnow()
+    dialect = factory.kw["bind"].dialect
+    fast = _fast_dialect(dialect) is not None
+    if fast:  # prepared tuples for the driver-level insert
+        stamp = _stamp(dialect, now)
+        dumps = functools.partial(json.dumps, allow_nan=False)
+    out: list[Any] = []
     for r in rows:
-        c = CaseCoords(r.model, r.T_eq, r.w_s, r.wave, r.amplitude_gal, r.period_s)
+        c = CaseCoords(*r[1:])
         t0, c0 = time.perf_counter(), time.process_time()
         try:
             res = compute_case(defn, c, _record)
@@ -404,12 +468,15 @@ def run_batch(
         dt_case, cpu_case = time.perf_counter() - t0, time.process_time() - c0
         report.solver_s += dt_case
         report.solver_cpu_s += cpu_case
-        out.append(result_row(r.id, study_id, res, dt_case, cpu_case, version, now))
+        if fast:
+            out.append(_values(r[0], study_id, res, dt_case, cpu_case, version, dumps, stamp))
+        else:
+            out.append(result_row(r[0], study_id, res, dt_case, cpu_case, version, now))
     report.n_computed = len(out)
 
     if out:
         with factory() as s, s.begin():
-            report.n_written = upsert_results(s, out)
+            report.n_written = _insert_values(s, out) if fast else upsert_results(s, out)
             # every case of the batch has a result now (stored earlier or just now)
             s.execute(
                 update(Case)
