@@ -193,3 +193,51 @@ def test_cli_study_run_through_celery(pg_url, redis_url, celery_queue, rq_env, t
         stop(worker)
     assert r.exit_code == 0, r.output
     assert "dispatched to Celery" in r.output and ": done, 12/12 results" in r.output
+
+
+def test_pool_process_killed_batch_is_requeued(pg_url, redis_url, celery_queue, rq_env, tmp_path):
+    """SIGKILL of the pool process running a batch (the worker's main process survives):
+    reject_on_worker_lost requeues the batch at once, with no visibility timeout to wait for."""
+    rq_env(
+        database_url=pg_url, broker_url=redis_url, celery_queue=celery_queue,
+        batch_target_seconds=0.06, batch_min_seconds=0.04, code_fingerprint="false",
+    )  # fmt: skip
+    env = {k: v for k, v in os.environ.items() if not k.startswith("RAILQUAKE_")}
+    env.update(
+        RAILQUAKE_DATABASE_URL=pg_url,
+        RAILQUAKE_BROKER_URL=redis_url,
+        RAILQUAKE_CELERY_QUEUE=celery_queue,
+        RAILQUAKE_BROKER_VISIBILITY_TIMEOUT="600",
+        RAILQUAKE_DATA_DIR=str(tmp_path / "data"),
+        RAILQUAKE_CODE_FINGERPRINT="false",
+    )
+    with db.session_factory(pg_url)() as s:
+        study = execution.create_study(s, "celery-child", parse_definition(DEFN))
+        sid, n = study.id, study.n_cases
+
+    def count() -> int:
+        with db.session_factory(pg_url)() as s:
+            return s.scalar(select(func.count()).where(ResultRow.study_id == sid)) or 0
+
+    def children(pid: int) -> list[int]:
+        return [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+
+    worker = start_worker(env, tmp_path / "worker.log")
+    try:
+        with db.session_factory(pg_url)() as s:
+            execution.dispatch_celery(s, s.get(Study, sid), redis_url)
+        wait_for(
+            lambda: count() >= 3 and unacked_in(redis_url, celery_queue) > 0,
+            60,
+            "the first results and a batch in progress",
+        )
+        (child,) = children(worker.pid)
+        os.kill(child, signal.SIGKILL)
+        at_kill = count()
+        assert at_kill < n
+        wait_for(lambda: count() >= n, 40, f"all {n} results (had {at_kill} at the kill)")
+    finally:
+        stop(worker)
+    with db.session_factory(pg_url)() as s:
+        assert s.get(Study, sid).status == "done"
+    assert "WorkerLostError" in (tmp_path / "worker.log").read_text(errors="replace")
