@@ -210,3 +210,17 @@ def test_csv_export(planted, tmp_path):
         ]
         corr = list(csv.DictReader((tmp_path / "out" / "correlation.csv").open()))
         assert len(corr) == 2 * 2 * 2
+
+
+def test_report_figures(planted, tmp_path):
+    from service.report import make_report
+
+    url, owner, sid, _cases, _ = planted
+    with db.session_factory(url)() as s:
+        files = make_report(s, owner, sid, tmp_path / "fig")
+        with pytest.raises(queries.NotFound):
+            make_report(s, "intruder", sid, tmp_path / "x")
+    names = sorted(f.name for f in files)
+    assert names == ["correlation.png", "ratios_L1.png", "spectra_1000gal.png", "spectra_50gal.png"]
+    for f in files:
+        assert f.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and f.stat().st_size > 10_000
