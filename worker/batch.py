@@ -315,7 +315,8 @@ def _insert_values(session: Session, params: list[tuple[Any, ...]]) -> int:
 
 
 def _stamp(dialect: Any, t: Any) -> Any:
-    to_db = ResultRow.__table__.c.created_at.type.bind_processor(dialect)
+    col_type = ResultRow.__table__.c.created_at.type
+    to_db = col_type.dialect_impl(dialect).bind_processor(dialect)
     return to_db(t) if to_db else t
 
 
