@@ -9,9 +9,9 @@ Cost model (the batch sizing; see docs/pipeline.md): a case costs ``steps × cos
 ``cycles × T_in + free vibration``, design motions their generated duration, records theirs; the
 simplified model's dt is ``min(motion dt, T_eq/100, 5 ms)`` (solver.simplified.default_dt), the
 detailed model's 1 ms, unless the study sets ``solver.dt``. Batches are consecutive cases whose
-estimated cost reaches the target (``batch_target_seconds``, default 1 s, so that a batch is well
-above 0.5 s even when the estimate is 2× high); when a study is small, the target shrinks to give
-every worker several batches, but never below ``batch_min_seconds`` (0.5 s).
+estimated cost reaches the target (``batch_target_seconds``, default 1 s); when a study is small,
+the target shrinks to give every worker several batches, but never below ``batch_min_seconds``
+(default 0.6 s: the required ~0.5 s of compute with a margin for an estimate ~20 % high).
 """
 
 from __future__ import annotations

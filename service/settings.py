@@ -41,7 +41,7 @@ class Settings(BaseSettings):
     #: estimated compute per batch, s (a batch is at least ``batch_min_seconds``)
     batch_target_seconds: float = Field(default=1.0, gt=0)
     #: lower bound on a batch's estimated compute, s, when batches are split for parallelism
-    batch_min_seconds: float = Field(default=0.5, gt=0)
+    batch_min_seconds: float = Field(default=0.6, gt=0)
     #: upper bound on cases in one batch
     batch_max_cases: int = Field(default=5000, ge=1)
     #: cost model: seconds per solver step, simplified model (measured: ~0.05 us on average
