@@ -8,10 +8,11 @@ Cost model (the batch sizing; see docs/pipeline.md): a case costs ``steps × cos
 + cost_per_case`` seconds, where ``steps = duration / dt`` of the solver: sine duration
 ``cycles × T_in + free vibration``, design motions their generated duration, records theirs; the
 simplified model's dt is ``min(motion dt, T_eq/100, 5 ms)`` (solver.simplified.default_dt), the
-detailed model's 1 ms, unless the study sets ``solver.dt``. Batches are consecutive cases whose
-estimated cost reaches the target (``batch_target_seconds``, default 1 s); when a study is small,
-the target shrinks to give every worker several batches, but never below ``batch_min_seconds``
-(default 0.6 s: the required ~0.5 s of compute with a margin for an estimate ~20 % high).
+detailed model's 1 ms, unless the study sets ``solver.dt``. Batches are consecutive cases of equal
+estimated cost, each at least the target (``batch_target_seconds``, default 1 s), their number a
+multiple of the workers; when a study is small, the target shrinks to give every worker several
+batches, but never below ``batch_min_seconds`` (default 0.6 s: the required ~0.5 s of compute
+with a margin for an estimate ~20 % high). See :func:`make_batches`.
 """
 
 from __future__ import annotations
@@ -145,25 +146,34 @@ def make_batches(
     workers: int = 2,
     settings: Settings | None = None,
 ) -> list[int]:
-    """Batch number of each case (consecutive cases, see the module docstring).
+    """Batch number of each case: consecutive cases in batches of equal estimated cost.
 
-    ``costs`` in s; ``workers`` is the parallelism the study should be able to use.
+    ``costs`` in s; ``workers`` is the parallelism the study should be able to use. The number
+    of batches is ``total // target`` (so each batch costs at least the target, give or take one
+    case), rounded down to a multiple of ``workers`` when there are more batches than workers
+    (no worker idles through the last round), and raised if a batch would exceed
+    ``batch_max_cases``. The target is ``batch_target_seconds``, lowered for a small study to
+    give each worker 4 batches, but not below ``batch_min_seconds``.
     """
     st = settings or get_settings()
+    n = len(costs)
+    if n == 0:
+        return []
+    w = max(int(workers), 1)
     total = float(sum(costs))
     target = st.batch_target_seconds
-    # a small study: aim at >= 4 batches a worker, but keep batches >= batch_min_seconds
-    if total / target < 4 * workers:
-        target = max(st.batch_min_seconds, min(target, total / (4 * max(workers, 1))))
+    if total / target < 4 * w:
+        target = max(st.batch_min_seconds, min(target, total / (4 * w)))
+    k = max(1, int(total / target + 1e-9))
+    if k > w:
+        k -= k % w
+    k = min(n, max(k, -(-n // st.batch_max_cases)))
+    share = total / k
     out: list[int] = []
-    batch, acc, n = 0, 0.0, 0
+    acc = 0.0
     for c in costs:
-        if n > 0 and (acc >= target or n >= st.batch_max_cases):
-            batch += 1
-            acc, n = 0.0, 0
-        out.append(batch)
+        out.append(min(k - 1, int(acc / share)) if share > 0 else 0)
         acc += c
-        n += 1
     return out
 
 

@@ -121,10 +121,12 @@ def test_batches_reach_the_target():
     sums: dict[int, float] = {}
     for b, c in zip(batches, costs, strict=True):
         sums[b] = sums.get(b, 0.0) + c
-    full = [v for b, v in sums.items() if b != max(sums)]
-    assert min(full) >= 1.0
-    # a batch overshoots the target by at most one case
-    assert max(full) <= 1.0 + max(costs)
+    assert len(sums) % 2 == 0  # a multiple of the workers
+    share = sum(costs) / len(sums)
+    assert share >= 1.0
+    # equal shares, give or take one case: every batch reaches the target, give or take one case
+    assert min(sums.values()) >= share - max(costs) >= 1.0 - max(costs)
+    assert max(sums.values()) <= share + max(costs)
     # a detailed case costs more than the same simplified one
     c = cases[0]
     assert expansion.case_cost(d, c._replace(model="detailed"), st) > expansion.case_cost(d, c, st)
