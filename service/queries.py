@@ -20,14 +20,14 @@ import dataclasses
 import hashlib
 import math
 from collections import defaultdict
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any, TextIO
 
 import numpy as np
-from sqlalchemy import ColumnElement, func, select
+from sqlalchemy import ColumnElement, Row, func, select
 from sqlalchemy.orm import Session
 
 from service.execution import NotFound, get_owned_study
@@ -235,7 +235,11 @@ class SpectrumSeries(_Dict):
     status: list[str | None]
 
 
-def _sine_rows(session: Session, study_id: int, filters: list[Any]) -> list[Any]:
+def _sine_rows(
+    session: Session, study_id: int, filters: list[Any]
+) -> Sequence[Row[str, float, float, float, float, float, str]]:
+    """(model, T_eq, w_s, amplitude_gal, period_s, max_disp_m, status) of the sine cases;
+    the last two None where the case has no result yet (outer join)."""
     return session.execute(
         select(
             Case.model,
@@ -321,12 +325,14 @@ def correlation_grid(
     filters: list[Any] = [Case.model.in_(("simplified", "detailed"))]
     if amplitude is not None:
         filters.append(_near(Case.amplitude_gal, amplitude))
-    pts: dict[tuple[float, float, float], dict[float, dict[str, tuple[float | None, str | None]]]]
+    Peak = tuple[float | None, str | None]  # (max_disp_m, status)
+    pts: dict[tuple[float, float, float], dict[float, dict[str, Peak]]]
     pts = defaultdict(lambda: defaultdict(dict))
+    none: Peak = (None, None)
     models: set[str] = set()
-    for m, T, w, a, p, d, st in _sine_rows(session, study_id, filters):
+    for m, T, w, a, p, disp, st in _sine_rows(session, study_id, filters):
         models.add(m)
-        pts[(a, T, w)][p][m] = (d, st)
+        pts[(a, T, w)][p][m] = (disp, st)
     if models != {"simplified", "detailed"}:
         return []
     amps = sorted({k[0] for k in pts})
@@ -346,15 +352,16 @@ def correlation_grid(
         )
         for i, T in enumerate(Ts):
             for j, w in enumerate(ws):
-                xs, ys = [], []
+                xs: list[float] = []
+                ys: list[float] = []
                 for _p, by_model in sorted(pts.get((a, T, w), {}).items()):
-                    s = by_model.get("simplified", (None, None))
-                    d = by_model.get("detailed", (None, None))
-                    if s[1] is None or d[1] is None:
+                    s_d, s_st = by_model.get("simplified", none)
+                    d_d, d_st = by_model.get("detailed", none)
+                    if s_st is None or d_st is None:
                         g.n_pending[i][j] += 1
-                    elif s[1] in USABLE and d[1] in USABLE:
-                        xs.append(d[0])
-                        ys.append(s[0])
+                    elif s_st in USABLE and d_st in USABLE and s_d is not None and d_d is not None:
+                        xs.append(d_d)
+                        ys.append(s_d)
                     else:
                         g.n_excluded[i][j] += 1
                 g.n_points[i][j] = len(xs)
@@ -397,26 +404,29 @@ def ratio_grid(
         .where(Case.study_id == study_id, *filters)
         .order_by(Case.idx)
     ).all()
-    by_wave: dict[str, dict[tuple[float, float, str], tuple[float | None, str | None]]] = {}
-    for wave, m, T, w, d, st in rows:
-        by_wave.setdefault(wave, {})[(T, w, m)] = (d, st)
+    Peak = tuple[float | None, str | None]  # (max_disp_m, status)
+    by_wave: dict[str, dict[tuple[float, float, str], Peak]] = {}
+    for wave, m, T, w, disp, st in rows:
+        by_wave.setdefault(wave, {})[(T, w, m)] = (disp, st)
+    none: Peak = (None, None)
     grids = []
     for wave, vals in by_wave.items():
         Ts = sorted({k[0] for k in vals})
         ws = sorted({k[1] for k in vals})
 
-        grids5 = [[[None] * len(ws) for _ in Ts] for _ in range(5)]
-        g = RatioGrid(wave, Ts, ws, *grids5)
+        mm: list[list[list[float | None]]] = [[[None] * len(ws) for _ in Ts] for _ in range(3)]
+        sts: list[list[list[str | None]]] = [[[None] * len(ws) for _ in Ts] for _ in range(2)]
+        g = RatioGrid(wave, Ts, ws, mm[0], mm[1], mm[2], sts[0], sts[1])
         for i, T in enumerate(Ts):
             for j, w in enumerate(ws):
-                s = vals.get((T, w, "simplified"), (None, None))
-                d = vals.get((T, w, "detailed"), (None, None))
-                g.simplified_mm[i][j] = None if s[0] is None else s[0] * 1e3
-                g.detailed_mm[i][j] = None if d[0] is None else d[0] * 1e3
-                g.simplified_status[i][j] = s[1]
-                g.detailed_status[i][j] = d[1]
-                if s[1] in USABLE and d[1] in USABLE and d[0] and d[0] > 0:
-                    g.ratio[i][j] = s[0] / d[0]  # type: ignore[operator]
+                s_d, s_st = vals.get((T, w, "simplified"), none)
+                d_d, d_st = vals.get((T, w, "detailed"), none)
+                g.simplified_mm[i][j] = None if s_d is None else s_d * 1e3
+                g.detailed_mm[i][j] = None if d_d is None else d_d * 1e3
+                g.simplified_status[i][j] = s_st
+                g.detailed_status[i][j] = d_st
+                if s_st in USABLE and d_st in USABLE and s_d is not None and d_d and d_d > 0:
+                    g.ratio[i][j] = s_d / d_d
         grids.append(g)
     return grids
 
@@ -686,17 +696,17 @@ def export_csv(session: Session, owner: str, study_id: int, out_dir: str | Path)
                     "detailed_status",
                 ]
             )
-            for g in rg:
-                for i, T in enumerate(g.T_eq):
-                    for j, ws in enumerate(g.w_s):
+            for rgrid in rg:
+                for i, T in enumerate(rgrid.T_eq):
+                    for j, ws in enumerate(rgrid.w_s):
                         vals = [
-                            g.ratio[i][j],
-                            g.simplified_mm[i][j],
-                            g.detailed_mm[i][j],
-                            g.simplified_status[i][j],
-                            g.detailed_status[i][j],
+                            rgrid.ratio[i][j],
+                            rgrid.simplified_mm[i][j],
+                            rgrid.detailed_mm[i][j],
+                            rgrid.simplified_status[i][j],
+                            rgrid.detailed_status[i][j],
                         ]
-                        w.writerow([g.wave, T, ws] + ["" if v is None else v for v in vals])
+                        w.writerow([rgrid.wave, T, ws] + ["" if v is None else v for v in vals])
         files.append(p)
     return files
 

@@ -18,9 +18,9 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Any
+from typing import Any, cast
 
-from sqlalchemy import func, select, update
+from sqlalchemy import Table, func, select, update
 from sqlalchemy.orm import Session
 
 from service.expansion import CaseCoords
@@ -118,13 +118,14 @@ def run_detailed_fn() -> Callable[..., Any]:
     """solver.run_detailed, or a clear RuntimeError while the detailed model is missing."""
     import solver
 
-    fn = getattr(solver, "run_detailed", None)
-    if fn is None:
-        try:
-            from solver.detailed import run_detailed as fn  # type: ignore[no-redef]
-        except ImportError:
-            raise _solver_missing("the detailed model (solver.run_detailed)") from None
-    return fn
+    fn: Callable[..., Any] | None = getattr(solver, "run_detailed", None)
+    if fn is not None:
+        return fn
+    try:
+        from solver.detailed import run_detailed
+    except ImportError:
+        raise _solver_missing("the detailed model (solver.run_detailed)") from None
+    return run_detailed
 
 
 def motion_from_row(row: MotionRow) -> Any:
@@ -339,7 +340,8 @@ def upsert_results(session: Session, rows: list[dict[str, Any]]) -> int:
         )
         fresh = [r for r in rows if r["case_id"] not in existing]
         if fresh:
-            session.execute(ResultRow.__table__.insert(), fresh)
+            # a declarative class's __table__ is a Table (typed as FromClause by SQLAlchemy)
+            session.execute(cast(Table, ResultRow.__table__).insert(), fresh)
         return len(fresh)
     plain = RESULT_COLUMNS[:-2]
     stamps: dict[Any, Any] = {}
