@@ -12,7 +12,6 @@ deterministically from the study definition (the API uses it for time histories)
 from __future__ import annotations
 
 import dataclasses
-import functools
 import json
 import time
 from collections.abc import Callable
@@ -71,6 +70,19 @@ def _sine_motion(period: float, amplitude_gal: float, cycles: int, ramp: float, 
 
     return solver.Motion.sine(
         period, amplitude_gal, cycles=cycles, ramp_cycles=ramp, free_vibration=free
+    )
+
+
+@lru_cache(maxsize=1024)
+def _structure(
+    T_eq: float, w_s: float, k_hy: float, k_hmax: float, hysteresis: str, damping: float
+):  # type: ignore[no-untyped-def]
+    """solver.Structure (frozen) of one grid point; a study has at most 100 × 100 of them, and
+    consecutive cases share one (the expansion order is model, motion, T_eq, w_s)."""
+    import solver
+
+    return solver.Structure(
+        T_eq, w_s, k_hy=k_hy, k_hmax=k_hmax, hysteresis=hysteresis, damping=damping
     )
 
 
@@ -170,9 +182,7 @@ def compute_case(
     import solver
 
     st = defn.structure
-    structure = solver.Structure(
-        c.T_eq, c.w_s, k_hy=st.k_hy, k_hmax=st.k_hmax, hysteresis=st.hysteresis, damping=st.damping
-    )
+    structure = _structure(c.T_eq, c.w_s, st.k_hy, st.k_hmax, st.hysteresis, st.damping)
     motion = build_motion(defn, c, records)
     dt = defn.solver.dt
     if c.model == "simplified":
@@ -251,6 +261,91 @@ def full_summary(row: Any) -> dict[str, Any]:
     return out
 
 
+#: the fields of solver.Result in declaration order, for which :func:`_fast_values` is written
+_RESULT_FIELDS = (
+    "max_disp_m", "residual_disp_m", "max_abs_acc_m_s2", "status", "n_steps", "dt",
+    "max_force_N", "newton_iterations", "energy", "history", "extra",
+)  # fmt: skip
+_NULLABLE = ("max_disp_m", "residual_disp_m", "max_abs_acc_m_s2", "dt", "max_force_N")
+
+
+@lru_cache(maxsize=1)
+def _plain_result_class() -> type[Any] | None:
+    """solver.Result if its fields are still those :func:`_fast_values` knows, else None (the
+    generic path through ``Result.summary()`` is then used for every result)."""
+    import solver
+
+    cls = solver.Result
+    names = tuple(f.name for f in dataclasses.fields(cls))
+    return cls if names == _RESULT_FIELDS else None
+
+
+def _fast_values(
+    case_id: int,
+    study_id: int,
+    result: Any,
+    compute_s: float,
+    compute_cpu_s: float | None,
+    version: str,
+    summary_out: Callable[[dict[str, Any]], Any],
+    stamp: Any,
+) -> tuple[Any, ...] | None:
+    """:func:`_values` of a plain solver.Result (the simplified model) read from its attributes,
+    without building ``Result.summary()`` and filtering it: the same columns and the same JSON
+    summary. None when the result is of another kind (subclass, ``extra`` entries, non-float
+    scalars), which then takes the generic path."""
+    if result.__class__ is not _plain_result_class() or result.extra:
+        return None
+    status, n_steps, iters = result.status, result.n_steps, result.newton_iterations
+    if status.__class__ is not str or n_steps.__class__ is not int or iters.__class__ is not int:
+        return None
+    vals = [result.max_disp_m, result.residual_disp_m, result.max_abs_acc_m_s2, result.dt,
+            result.max_force_N]  # fmt: skip
+    extras: dict[str, Any] = {}
+    for i, v in enumerate(vals):
+        if v.__class__ is not float:
+            return None
+        if v - v != 0.0:  # NaN or ±inf: NULL, and the key kept in the JSON summary
+            vals[i] = None
+            extras[_NULLABLE[i]] = None
+    for k, e in result.energy.items():
+        e = float(e)
+        extras[f"energy_{k}"] = e if e - e == 0.0 else None
+    d, r, a, dt, f = vals
+    return (
+        case_id, study_id, status, status == "wheel_unloaded", d or 0.0, r, a, f, None, None,
+        None, n_steps, dt, iters, compute_s, compute_cpu_s, version, summary_out(extras), stamp,
+    )  # fmt: skip
+
+
+_ENCODE = json.JSONEncoder(allow_nan=False).encode
+_KEY_TEXT: dict[str, str] = {}
+
+
+def dumps_summary(d: dict[str, Any]) -> str:
+    """``json.dumps(d, allow_nan=False)``, the same text, fast for the flat dicts of numbers a
+    summary is (the encoder's own path for anything else, and its ValueError for NaN)."""
+    parts = []
+    for k, v in d.items():
+        kt = _KEY_TEXT.get(k)
+        if kt is None:
+            if k.__class__ is not str or len(_KEY_TEXT) > 4096:
+                return _ENCODE(d)
+            kt = _KEY_TEXT[k] = _ENCODE(k) + ": "
+        c = v.__class__
+        if c is float and v - v == 0.0:
+            parts.append(kt + float.__repr__(v))
+        elif v is None:
+            parts.append(kt + "null")
+        elif c is int:
+            parts.append(kt + int.__repr__(v))
+        elif c is bool:
+            parts.append(kt + ("true" if v else "false"))
+        else:
+            return _ENCODE(d)
+    return "{" + ", ".join(parts) + "}"
+
+
 def _values(
     case_id: int,
     study_id: int,
@@ -263,6 +358,22 @@ def _values(
 ) -> tuple[Any, ...]:
     """The column values of a result row, in :data:`RESULT_COLUMNS` order (the JSON summary
     holds only what has no column: see :func:`full_summary`)."""
+    args = (case_id, study_id, result, compute_s, compute_cpu_s, version, summary_out, stamp)
+    fast = _fast_values(*args)
+    return fast if fast is not None else _generic_values(*args)
+
+
+def _generic_values(
+    case_id: int,
+    study_id: int,
+    result: Any,
+    compute_s: float,
+    compute_cpu_s: float | None,
+    version: str,
+    summary_out: Callable[[dict[str, Any]], Any],
+    stamp: Any,
+) -> tuple[Any, ...]:
+    """:func:`_values` of any solver result, through its ``summary()``."""
     summary, status, unloaded = _outcome(result)
     g = summary.get
     return (
@@ -350,9 +461,7 @@ def upsert_results(session: Session, rows: list[dict[str, Any]]) -> int:
         t = r["created_at"]
         if t not in stamps:
             stamps[t] = _stamp(dialect, t)
-        params.append(
-            tuple([r[c] for c in plain]) + (json.dumps(r["summary"], allow_nan=False), stamps[t])
-        )
+        params.append(tuple([r[c] for c in plain]) + (dumps_summary(r["summary"]), stamps[t]))
     return _insert_values(session, params)
 
 
@@ -457,7 +566,6 @@ def run_batch(
     fast = _fast_dialect(dialect) is not None
     if fast:  # prepared tuples for the driver-level insert
         stamp = _stamp(dialect, now)
-        dumps = functools.partial(json.dumps, allow_nan=False)
     out: list[Any] = []
     for r in rows:
         c = CaseCoords(*r[1:])
@@ -472,7 +580,9 @@ def run_batch(
         report.solver_s += dt_case
         report.solver_cpu_s += cpu_case
         if fast:
-            out.append(_values(r[0], study_id, res, dt_case, cpu_case, version, dumps, stamp))
+            out.append(
+                _values(r[0], study_id, res, dt_case, cpu_case, version, dumps_summary, stamp)
+            )
         else:
             out.append(result_row(r[0], study_id, res, dt_case, cpu_case, version, now))
     report.n_computed = len(out)
