@@ -21,16 +21,30 @@ isotropic hardening)
     3. Reloading (after the force has crossed zero): a straight line aimed at the peak point
        reached on the side the motion heads to, or at its yield point if that side has not
        yielded yet.
-    4. Inner loops: each reversal while the force is still on the side being left records the
-       *last unloading point*; a later reloading towards that side aims first at that point
-       and, once it is passed, continues to the peak (rule 3) and then the skeleton (rule 1).
+    4. Inner loops, with memory: each reversal while the force is still on the side being
+       left records an *unloading point* of that side on a stack of up to :data:`NMEM` points
+       per side (the newest on top). A later move towards that side aims at the newest
+       recorded point ahead of it; when the path reaches that point the point is forgotten
+       and the move continues on the line it was on before the inner loop (aimed at the next
+       older point, then at the peak, rule 3, then along the skeleton, rule 1). An inner loop
+       therefore closes where it started and the outer branch carries on as if it had not
+       happened (Masing-type memory), so a closed loop dissipates. Reaching the skeleton
+       forgets all the points of that side. If a side's stack is full, a new point drops its
+       oldest point (only loops nested more than NMEM deep lose memory).
 
 Displacements are in m, forces in N, stiffnesses in N/m. ``trial`` evaluates the force at a
 new displacement reached monotonically from the committed state (the path may cross several
-branches inside one step); ``commit`` (a copy T -> S) accepts it. Nothing is allocated.
+branches inside one step); ``commit`` accepts it. ``T`` is a *trial* state: its header (the
+first :data:`NHEAD` entries) is complete, but of the memory area it holds only what the trial
+changed (``T[S_WSLOT:S_WSLOT + T[S_WLEN]]``); ``commit(S, T)`` copies exactly that, so a
+trial and a commit cost O(1) whatever the depth of the memory. Use ``T`` only as the
+argument of ``commit`` after a ``trial`` from the same ``S``. Nothing is allocated.
 """
 
 from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any, TypeVar, cast
 
 import numpy as np
 from numba import njit
@@ -47,16 +61,36 @@ try:
 except ImportError:  # pragma: no cover - numba internals moved: plain cached njit
     pass
 
+#: numba's typed ``njit`` overloads do not list the internal ``_nrt`` option, so the options
+#: dictionary is passed through this untyped alias
+_njit: Callable[..., Any] = njit
+_F = TypeVar("_F", bound=Callable[..., Any])
+
+
+def _kernel(fn: _F) -> _F:
+    """``njit(**_KERNEL)``, typed as the identity so that callers keep ``fn``'s signature."""
+    return cast(_F, _njit(**_KERNEL)(fn))
+
+
 LINEAR, BILINEAR, STANDARD = 0, 1, 2
 CODES = {"linear": LINEAR, "bilinear": BILINEAR, "standard": STANDARD}
 
 # parameter layout
 P_CODE, P_K1, P_K2, P_K3, P_DY, P_FY, P_DM, P_FM, P_ALPHA = range(9)
 NPARAM = 9
-# state layout: displacement, force, +peak (d, f), -peak (d, f),
-# last unloading point + side (d, f), - side (d, f), last direction, current tangent
+# state layout (header): displacement, force, +peak (d, f), -peak (d, f),
+# newest unloading point + side (d, f), - side (d, f), last direction, current tangent,
+# number of unloading points remembered on the + and - sides (the newest included),
+# first index and length of the memory entries written by the last trial
 S_D, S_F, S_DP, S_FP, S_DN, S_FN, S_DUP, S_FUP, S_DUN, S_FUN, S_DIR, S_K = range(12)
-NSTATE = 12
+S_NUP, S_NUN, S_WSLOT, S_WLEN = range(12, 16)
+NHEAD = 16
+#: unloading points remembered per side (the newest in S_DUP/S_FUP or S_DUN/S_FUN, the older
+#: ones, oldest first, as (d, f) pairs from S_MEMP (+ side) and S_MEMN (- side))
+NMEM = 16
+S_MEMP = NHEAD
+S_MEMN = NHEAD + 2 * (NMEM - 1)
+NSTATE = NHEAD + 4 * (NMEM - 1)
 
 _EPS = 1e-14
 
@@ -83,7 +117,7 @@ def make_params(
     return P
 
 
-@njit(**_KERNEL)
+@_kernel
 def init_state(P: np.ndarray, S: np.ndarray) -> None:
     """Virgin state: at rest, peaks at the yield points, no unloading point."""
     S[:] = 0.0
@@ -98,8 +132,10 @@ def init_state(P: np.ndarray, S: np.ndarray) -> None:
     S[S_K] = P[P_K1]
 
 
-@njit(**_KERNEL)
-def _skeleton(K1, K2, K3, dy, fy, dm, fm, x):
+@_kernel
+def _skeleton(
+    K1: float, K2: float, K3: float, dy: float, fy: float, dm: float, fm: float, x: float
+) -> tuple[float, float]:
     """Skeleton force and tangent at x >= 0 from scalar parameters (no array argument)."""
     if x <= dy:
         return K1 * x, K1
@@ -108,67 +144,50 @@ def _skeleton(K1, K2, K3, dy, fy, dm, fm, x):
     return fm + K3 * (x - dm), K3
 
 
-@njit(**_KERNEL)
+@_kernel
 def skeleton(P: np.ndarray, x: float) -> tuple[float, float]:
     """Skeleton force (N) and tangent (N/m) at displacement magnitude x >= 0 (m)."""
     return _skeleton(P[P_K1], P[P_K2], P[P_K3], P[P_DY], P[P_FY], P[P_DM], P[P_FM], x)
 
 
-@njit(**_KERNEL)
-def _walk(K1, K2, K3, dy, fy, dm, fm, alpha, d, f, dP, fP, dU, fU, dO, d_new):
-    """Standard rule, canonical frame: move from (d, f) to d_new > d (see module docstring).
-
-    Takes scalars only (no array), so that numba can inline it without reference counting.
-    """
-    # rule 2: unloading from the opposite (negative-force) side
-    if f < 0.0:
-        ku = K1 * max(dO / dy, 1.0) ** (-alpha)
-        d_zero = d - f / ku
-        if d_new <= d_zero:
-            return f + ku * (d_new - d), ku, dP, fP, dU, fU
-        d = d_zero
-        f = 0.0
-    # rules 4 and 3: towards the last unloading point, then the peak
-    scale = _EPS * max(dy, abs(d))
-    for _ in range(3):
-        if dU > d + scale and dU < dP - scale and fU > f:
-            dT = dU
-            fT = fU
-            to_unloading_point = True
-        elif dP > d + scale:
-            dT = dP
-            fT = fP
-            to_unloading_point = False
+@_kernel
+def _push(
+    S: np.ndarray, T: np.ndarray, i_n: int, i_ud: int, i_mem: int, d: float, f: float
+) -> None:
+    """Record (d, f) as the newest unloading point of the side whose count is T[i_n], newest
+    point T[i_ud], T[i_ud + 1] and older points from T[i_mem]; note what was written in
+    T[S_WSLOT], T[S_WLEN]. The older points are read from S (T holds only the header)."""
+    n = int(T[i_n])
+    if n > 0:
+        if n > NMEM - 1:  # full: drop the oldest point
+            for j in range(2 * (NMEM - 2)):
+                T[i_mem + j] = S[i_mem + j + 2]
+            n = NMEM - 1
+            T[S_WSLOT] = i_mem
+            T[S_WLEN] = 2 * (NMEM - 1)
         else:
-            break
-        kr = (fT - f) / (dT - d)
-        if kr < K3:
-            kr = K3
-        if d_new <= dT:
-            return f + kr * (d_new - d), kr, dP, fP, dU, fU
-        f = f + kr * (dT - d)
-        d = dT
-        if to_unloading_point:
-            dU = dP
-            fU = fP
-    # rule 1: on the skeleton beyond the peak
-    fs, ks = _skeleton(K1, K2, K3, dy, fy, dm, fm, d_new)
-    if fs < f:  # never drop below the branch we arrive on (continuity guard)
-        fs = f + K3 * (d_new - d)
-        ks = K3
-    return fs, ks, d_new, fs, d_new, fs
+            T[S_WSLOT] = i_mem + 2 * (n - 1)
+            T[S_WLEN] = 2
+        T[i_mem + 2 * (n - 1)] = T[i_ud]
+        T[i_mem + 2 * (n - 1) + 1] = T[i_ud + 1]
+    T[i_ud] = d
+    T[i_ud + 1] = f
+    T[i_n] = n + 1
 
 
-@njit(**_KERNEL)
+@_kernel
 def trial(P: np.ndarray, S: np.ndarray, T: np.ndarray, d_new: float) -> tuple[float, float]:
     """Force (N) and tangent (N/m) at displacement d_new (m) from committed state S.
 
-    Writes the corresponding trial state into T (S is not modified).
+    Writes the corresponding trial state into T (S is not modified; see the module
+    docstring for what T holds).
     """
-    for i in range(NSTATE):
+    for i in range(NHEAD):
         T[i] = S[i]
+    T[S_WLEN] = 0.0
     code = int(P[P_CODE])
     K1 = P[P_K1]
+    k = K1
     d = S[S_D]
     f = S[S_F]
     delta = d_new - d
@@ -195,66 +214,90 @@ def trial(P: np.ndarray, S: np.ndarray, T: np.ndarray, d_new: float) -> tuple[fl
         K2 = P[P_K2]
         K3 = P[P_K3]
         dy = P[P_DY]
-        fy = P[P_FY]
-        dm = P[P_DM]
-        fm = P[P_FM]
-        alpha = P[P_ALPHA]
-        s = 1.0 if delta > 0.0 else -1.0
-        reversing = S[S_DIR] != 0.0 and S[S_DIR] != s
-        if s > 0.0:
-            if reversing and f < 0.0:
-                T[S_DUN] = d
-                T[S_FUN] = f
-            fw, k, dP, fP, dU, fU = _walk(
-                K1,
-                K2,
-                K3,
-                dy,
-                fy,
-                dm,
-                fm,
-                alpha,
-                d,
-                f,
-                S[S_DP],
-                S[S_FP],
-                S[S_DUP],
-                S[S_FUP],
-                -S[S_DN],
-                d_new,
-            )
-            f_new = fw
-            T[S_DP] = dP
-            T[S_FP] = fP
-            T[S_DUP] = dU
-            T[S_FUP] = fU
+        # the side ahead (a) and the side behind (b) of the move; canonical frame: x = s d
+        if delta > 0.0:
+            s = 1.0
+            a_p, a_u, a_n, a_mem = S_DP, S_DUP, S_NUP, S_MEMP
+            b_u, b_n, b_mem = S_DUN, S_NUN, S_MEMN
+            d_other = -S[S_DN]
         else:
-            if reversing and f > 0.0:
-                T[S_DUP] = d
-                T[S_FUP] = f
-            fw, k, dP, fP, dU, fU = _walk(
-                K1,
-                K2,
-                K3,
-                dy,
-                fy,
-                dm,
-                fm,
-                alpha,
-                -d,
-                -f,
-                -S[S_DN],
-                -S[S_FN],
-                -S[S_DUN],
-                -S[S_FUN],
-                S[S_DP],
-                -d_new,
-            )
-            f_new = -fw
-            T[S_DN] = -dP
-            T[S_FN] = -fP
-            T[S_DUN] = -dU
-            T[S_FUN] = -fU
+            s = -1.0
+            a_p, a_u, a_n, a_mem = S_DN, S_DUN, S_NUN, S_MEMN
+            b_u, b_n, b_mem = S_DUP, S_NUP, S_MEMP
+            d_other = S[S_DP]
+        # rule 4: a reversal with the force still on the side left records an unloading point
+        if S[S_DIR] == -s and s * f < 0.0:
+            _push(S, T, b_n, b_u, b_mem, d, f)
+        x = s * d
+        y = s * f
+        x_new = s * d_new
+        done = False
+        y_new = 0.0
+        # rule 2: unloading from the side behind
+        if y < 0.0:
+            ku = K1 * max(d_other / dy, 1.0) ** (-P[P_ALPHA])
+            x_zero = x - y / ku
+            if x_new <= x_zero:
+                y_new = y + ku * (x_new - x)
+                k = ku
+                done = True
+            else:
+                x = x_zero
+                y = 0.0
+        if not done:
+            # rules 4 and 3: towards the newest unloading point ahead, the older ones, the peak
+            xp = s * S[a_p]
+            yp = s * S[a_p + 1]
+            n = int(S[a_n])
+            scale = _EPS * max(dy, abs(x))
+            xt = xp
+            yt = yp
+            for _ in range(2 * NMEM + 2):  # each point: aim, then forget; then the peak
+                if n > 0:
+                    xt = s * T[a_u]
+                    yt = s * T[a_u + 1]
+                    if not (xt > x + scale and xt < xp - scale and yt > y):
+                        # passed (or not ahead): forget it, look at the next older point
+                        n -= 1
+                        if n > 0:
+                            T[a_u] = S[a_mem + 2 * (n - 1)]
+                            T[a_u + 1] = S[a_mem + 2 * (n - 1) + 1]
+                        continue
+                elif xp > x + scale:
+                    xt = xp
+                    yt = yp
+                else:
+                    break
+                kr = (yt - y) / (xt - x)
+                if kr < K3:
+                    kr = K3
+                if x_new <= xt:
+                    y_new = y + kr * (x_new - x)
+                    k = kr
+                    done = True
+                    break
+                y = y + kr * (xt - x)
+                x = xt
+                if n == 0:
+                    break  # at the peak: on to the skeleton
+            if done:
+                T[a_n] = n
+                if n == 0:
+                    T[a_u] = S[a_p]
+                    T[a_u + 1] = S[a_p + 1]
+        if not done:
+            # rule 1: on the skeleton beyond the peak; the side's memory is cleared
+            ys, k = _skeleton(K1, K2, K3, dy, P[P_FY], P[P_DM], P[P_FM], x_new)
+            if ys < y:  # never drop below the branch we arrive on (continuity guard)
+                ys = y + K3 * (x_new - x)
+                k = K3
+            y_new = ys
+            T[a_p] = d_new
+            T[a_p + 1] = s * ys
+            T[a_u] = d_new
+            T[a_u + 1] = s * ys
+            T[a_n] = 0.0
+        f_new = s * y_new
         T[S_DIR] = s
     T[S_D] = d_new
     T[S_F] = f_new
@@ -262,10 +305,14 @@ def trial(P: np.ndarray, S: np.ndarray, T: np.ndarray, d_new: float) -> tuple[fl
     return f_new, k
 
 
-@njit(**_KERNEL)
+@_kernel
 def commit(S: np.ndarray, T: np.ndarray) -> None:
-    """Accept the trial state: S <- T."""
-    for i in range(NSTATE):
+    """Accept the trial state written by ``trial(P, S, T, d)``: S <- T (the header and the
+    memory entries the trial changed)."""
+    for i in range(NHEAD):
+        S[i] = T[i]
+    w = int(T[S_WSLOT])
+    for i in range(w, w + int(T[S_WLEN])):
         S[i] = T[i]
 
 

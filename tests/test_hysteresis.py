@@ -148,27 +148,22 @@ def test_bilinear_unloading_stiffness_is_K1(points, p):
     assert k2[-1] == P[hy.P_K1]
 
 
-@SETTINGS
-@example(kind="standard", history=[0.0], loop=[0.5], p=(0.5, 1.2))
-@example(kind="standard", history=[4.0, -0.5], loop=[2.0, -3.0, 1.0], p=(0.5, 1.2))
-@example(kind="bilinear", history=[0.0], loop=[3.0, -3.0], p=(0.5, 1.0))
-@given(
-    kind=st.sampled_from(["standard", "bilinear", "linear"]),
-    history=turning_points,
-    loop=st.lists(st.floats(min_value=-8.0, max_value=8.0), min_size=1, max_size=2),
-    p=params,
+#: turning points of a closed loop: up to 18 turns, small and large, so that loops nest
+loop_points = st.lists(
+    st.one_of(st.floats(min_value=-1.5, max_value=1.5), st.floats(min_value=-8.0, max_value=8.0)),
+    min_size=1,
+    max_size=18,
 )
-def test_closed_loop_never_creates_energy(kind, history, loop, p):
-    """After any prior history ending at d0, a displacement path leaving d0, turning at most
-    twice (d0 -> a -> b -> d0) and returning to it absorbs work: W = closed integral of
-    f dd >= -tol. (With three or more turns the standard rule can create a little energy:
-    see test_standard_nested_loop_limitation.)
+
+
+def _closed_work(P: np.ndarray, history: list[float], loop: list[float]) -> tuple[float, float]:
+    """Work (J-like units: N m) of the closed path history[-1] -> loop -> history[-1] after
+    ``history``, and its quadrature tolerance.
 
     W is integrated with the trapezoidal rule on sub-steps h = H d_y. The rules are piecewise
     linear in d, so the quadrature is exact except on sub-steps containing a kink, where the
-    error is at most K1 h^2 / 8; tol allows 8 kinks per monotonic leg.
+    error is at most K1 h^2 / 8; the tolerance allows 8 kinks per monotonic leg.
     """
-    P = _params(kind, *p)
     K1, dy = P[hy.P_K1], P[hy.P_DY]
     pre = _refine(history, dy)
     d0 = history[-1]
@@ -176,44 +171,124 @@ def test_closed_loop_never_creates_energy(kind, history, loop, p):
     d = np.concatenate([pre, ring])
     f, _ = _drive(P, d)
     n0 = pre.size - 1
-    dd = np.diff(d[n0:])
-    work = float(np.sum(0.5 * (f[n0:-1] + f[n0 + 1 :]) * dd))
+    work = float(np.sum(0.5 * (f[n0:-1] + f[n0 + 1 :]) * np.diff(d[n0:])))
     h = H * dy
-    tol = 8 * (len(loop) + 1) * K1 * h * h / 8 + 1e-9 * P[hy.P_FY] * dy
+    tol = 8 * (len(loop) + 1) * K1 * h * h / 8 + 1e-9 * P[hy.P_FY] * dy * (len(loop) + 1)
+    return work, tol
+
+
+@SETTINGS
+@example(kind="standard", history=[0.0], loop=[0.5], p=(0.5, 1.2))
+@example(kind="standard", history=[4.0, -0.5], loop=[2.0, -3.0, 1.0], p=(0.5, 1.2))
+@example(kind="standard", history=[-4.0, 0.6], loop=[0.0, 0.2, -0.3], p=(0.5, 1.2))
+@example(kind="bilinear", history=[0.0], loop=[3.0, -3.0], p=(0.5, 1.0))
+@given(
+    kind=st.sampled_from(["standard", "bilinear", "linear"]),
+    history=turning_points,
+    loop=loop_points,
+    p=params,
+)
+def test_closed_loop_never_creates_energy(kind, history, loop, p):
+    """After any prior history (up to 12 turns) ending at d0, a displacement path leaving d0,
+    turning up to 18 times (nested inner loops of any shape) and returning to d0 absorbs
+    work: W = closed integral of f dd >= -tol (see _closed_work for the quadrature)."""
+    work, tol = _closed_work(_params(kind, *p), history, loop)
     assert work >= -tol, (work, tol)
 
 
 def _loop_work(kind: str, history: list[float], loop: list[float]) -> float:
     """Work (units of P_y d_y) of the closed path history[-1] -> loop -> history[-1]."""
     P = _params(kind, 0.5, 1.2)
-    dy = P[hy.P_DY]
-    pre = _refine(history, dy)
-    d = np.concatenate([pre, _refine(loop + [history[-1]], dy, start=history[-1])[1:]])
+    work, _ = _closed_work(P, history, loop)
+    return work / (P[hy.P_FY] * P[hy.P_DY])
+
+
+def test_standard_nested_loop_dissipates():
+    """The nested loop that created energy when rule 4 remembered one unloading point per side
+    (about -0.022 P_y d_y): yield to -4 d_y, reload to U = +0.6 d_y, then 0 -> 0.2 -> -0.3 ->
+    0.6 d_y. With the memory it dissipates, and it dissipates the same as its two loops taken
+    apart (0.6 -> 0 -> 0.2 -> 0.6 plus 0.2 -> -0.3 -> 0.2: the inner loop closes at 0.2 and
+    the outer branch continues unchanged), within the quadrature tolerance."""
+    nested = _loop_work("standard", [-4.0, 0.6], [0.0, 0.2, -0.3])
+    assert nested > 1e-3
+    outer = _loop_work("standard", [-4.0, 0.6], [0.0, 0.2])
+    inner = _loop_work("standard", [-4.0, 0.6, 0.0, 0.2], [-0.3])
+    assert nested == pytest.approx(outer + inner, abs=1e-3)
+    assert _loop_work("standard", [-4.0, 0.6], [0.0, -0.3]) > 0.0
+
+
+def _force_at(P: np.ndarray, turns: list[float], value: float, leg: int) -> float:
+    """Force (units of P_y) at displacement ``value`` (units d_y) on leg ``leg`` (0-based)."""
+    dy, fy = P[hy.P_DY], P[hy.P_FY]
+    d = _refine(turns, dy)
     f, _ = _drive(P, d)
-    n0 = pre.size - 1
-    work = np.sum(0.5 * (f[n0:-1] + f[n0 + 1 :]) * np.diff(d[n0:]))
-    return float(work / (P[hy.P_FY] * dy))
+    pts = [0.0, *turns]
+    ends = np.cumsum([int(np.ceil(abs(b - a) / H)) for a, b in zip(pts[:-1], pts[1:], strict=True)])
+    lo = 0 if leg == 0 else ends[leg - 1]
+    x = d[lo : ends[leg] + 1] / dy
+    i = int(np.argmin(np.abs(x - value)))
+    assert abs(x[i] - value) < 1e-9
+    return float(f[lo + i] / fy)
 
 
-@pytest.mark.xfail(strict=True, reason="known limitation: one unloading point per side")
-def test_standard_nested_loop_limitation():
-    """KNOWN LIMITATION of the standard rule (rule 4 remembers one unloading point per side).
+@SETTINGS
+@given(
+    history=turning_points,
+    back=st.floats(min_value=0.02, max_value=10.0),
+    ahead=st.floats(min_value=0.02, max_value=3.0),
+    p=params,
+)
+def test_standard_inner_loop_closes_where_it_started(history, back, ahead, p):
+    """Memory (rule 4): after any history ending at R, reached moving in direction s with the
+    force on that side (s f(R) > 0), an excursion back by ``back`` d_y and a return to R land
+    on f(R) again, and the path onwards (``ahead`` d_y beyond R) is the one without the
+    excursion (the same displacement samples, compared one by one)."""
+    P = _params("standard", *p)
+    dy = P[hy.P_DY]
+    pts = [0.0, *history]
+    if pts[-1] == pts[-2]:
+        return
+    s = float(np.sign(pts[-1] - pts[-2]))
+    r = history[-1]
+    pre = _refine(history, dy)
+    f_pre, _ = _drive(P, pre)
+    if s * f_pre[-1] <= 1e-6 * P[hy.P_FY]:
+        return
+    loop = _refine([r - s * back, r], dy, start=r)[1:]
+    onward = _refine([r + s * ahead], dy, start=r)[1:]
+    f_plain, _ = _drive(P, np.concatenate([pre, onward]))
+    f_exc, _ = _drive(P, np.concatenate([pre, loop, onward]))
+    tol = 1e-9 * P[hy.P_FY]
+    assert abs(f_exc[pre.size + loop.size - 1] - f_pre[-1]) <= tol  # back at R: f(R)
+    np.testing.assert_allclose(f_exc[-onward.size :], f_plain[-onward.size :], rtol=0, atol=tol)
 
-    Yield to -4 d_y, reload to U = +0.6 d_y, then 0 -> 0.2 -> -0.3 -> 0.6 d_y: the reversal at
-    0.2 d_y replaces U as the last unloading point, so the final reload aims at the peak from
-    0.2 d_y and passes below U. The loop creates about 0.022 P_y d_y. Removing this needs a
-    memory of nested unloading points (a larger state array), which the fixed state layout
-    does not allow. This test pins the behaviour: it fails (XPASS) once the rule is fixed.
-    """
-    assert _loop_work("standard", [-4.0, 0.6], [0.0, 0.2, -0.3]) >= -1e-6
 
-
-def test_nested_loop_counterexample_size():
-    """The counterexample above, measured: energy created is small, and the same loop without
-    the nested turn (0 -> 0.6) dissipates."""
-    created = _loop_work("standard", [-4.0, 0.6], [0.0, 0.2, -0.3])
-    assert -0.03 < created < -0.01
-    assert _loop_work("standard", [-4.0, 0.6], [0.0, -0.3]) >= -1e-9
+def test_standard_deep_nesting():
+    """NMEM nested loops on each side after a yield excursion (turning points shrinking towards
+    zero, then growing back out): every loop closes at its own reversal point on the way out,
+    and the whole closed path dissipates. One level deeper than the memory, the oldest point
+    is dropped (the path then passes it on the line to the peak) but the response stays
+    finite and inside the envelope."""
+    P = _params("standard", 0.5, 1.2)
+    nm = hy.NMEM
+    amps = list(np.linspace(5.0, 0.5, nm))
+    inward = [v for a in amps for v in (a, -a + 0.1)]  # R+_1, R-_1, R+_2, ... (nested)
+    outward = [6.0]
+    turns = [-6.0, *inward, *outward]
+    d = _refine(turns, P[hy.P_DY])
+    f, _ = _drive(P, d)
+    assert np.all(np.isfinite(f))
+    # the last leg (from the innermost negative point out to +6 d_y) passes each positive
+    # reversal point with its recorded force: the loops closed in turn
+    for j, a in enumerate(amps):
+        f_rec = _force_at(P, turns, a, 1 + 2 * j)
+        assert _force_at(P, turns, a, len(turns) - 1) == pytest.approx(f_rec, abs=1e-9)
+    work, tol = _closed_work(P, [-6.0, 5.0], [*inward[1:], 5.0])
+    assert work >= -tol
+    # one level too deep: no failure, force within the skeleton envelope
+    deeper = [-6.0, *[v for a in np.linspace(5.0, 0.5, nm + 3) for v in (a, -a + 0.1)], 6.0]
+    f2, _ = _drive(P, _refine(deeper, P[hy.P_DY]))
+    assert np.all(np.isfinite(f2)) and np.max(np.abs(f2)) <= P[hy.P_FM] * 1.01
 
 
 @settings(max_examples=15, deadline=None, database=None)
