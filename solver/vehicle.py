@@ -276,10 +276,14 @@ class Vehicle:
     @classmethod
     def describe(cls) -> list[tuple[str, float, str, str, str]]:
         """(name, default, unit, source, doc) for every field."""
-        return [
-            (f.name, f.default, f.metadata["unit"], f.metadata["source"], f.metadata["doc"])
-            for f in fields(cls)
-        ]
+        out: list[tuple[str, float, str, str, str]] = []
+        for f in fields(cls):
+            if not isinstance(f.default, float):  # every field has a float default
+                raise TypeError(f"Vehicle.{f.name}: the default must be a float")
+            out.append(
+                (f.name, f.default, f.metadata["unit"], f.metadata["source"], f.metadata["doc"])
+            )
+        return out
 
 
 #: (name, default, unit, source, doc) of every field
