@@ -526,19 +526,24 @@ def run_batch(
         assert study is not None
         defn = StudyDefinition.model_validate(study.definition)
         has_result = select(ResultRow.case_id).where(ResultRow.case_id == Case.id).exists()
-        rows = s.execute(
-            select(
-                Case.id,
-                Case.model,
-                Case.T_eq,
-                Case.w_s,
-                Case.wave,
-                Case.amplitude_gal,
-                Case.period_s,
+        # Core execution (no ORM row loading): plain tuples of the case columns
+        rows = (
+            s.connection()
+            .execute(
+                select(
+                    Case.id,
+                    Case.model,
+                    Case.T_eq,
+                    Case.w_s,
+                    Case.wave,
+                    Case.amplitude_gal,
+                    Case.period_s,
+                )
+                .where(Case.study_id == study_id, Case.batch == batch, ~has_result)
+                .order_by(Case.idx)
             )
-            .where(Case.study_id == study_id, Case.batch == batch, ~has_result)
-            .order_by(Case.idx)
-        ).all()
+            .all()
+        )
         n_total = study.n_cases
         record_ids = sorted(
             {int(r.wave.removeprefix("record:")) for r in rows if r.wave.startswith("record:")}
@@ -567,24 +572,25 @@ def run_batch(
     if fast:  # prepared tuples for the driver-level insert
         stamp = _stamp(dialect, now)
     out: list[Any] = []
+    append, wall, cpu = out.append, time.perf_counter, time.process_time
+    solver_s = solver_cpu_s = 0.0
     for r in rows:
-        c = CaseCoords(*r[1:])
-        t0, c0 = time.perf_counter(), time.process_time()
+        c = CaseCoords._make(r[1:])
+        t0, c0 = wall(), cpu()
         try:
             res = compute_case(defn, c, _record)
         except Exception as exc:
-            msg = f"case {r.id} {tuple(c)}: {type(exc).__name__}: {exc}"
+            msg = f"case {r[0]} {tuple(c)}: {type(exc).__name__}: {exc}"
             _fail_study(factory, study_id, msg)
             raise BatchError(msg) from exc
-        dt_case, cpu_case = time.perf_counter() - t0, time.process_time() - c0
-        report.solver_s += dt_case
-        report.solver_cpu_s += cpu_case
+        dt_case, cpu_case = wall() - t0, cpu() - c0
+        solver_s += dt_case
+        solver_cpu_s += cpu_case
         if fast:
-            out.append(
-                _values(r[0], study_id, res, dt_case, cpu_case, version, dumps_summary, stamp)
-            )
+            append(_values(r[0], study_id, res, dt_case, cpu_case, version, dumps_summary, stamp))
         else:
-            out.append(result_row(r[0], study_id, res, dt_case, cpu_case, version, now))
+            append(result_row(r[0], study_id, res, dt_case, cpu_case, version, now))
+    report.solver_s, report.solver_cpu_s = solver_s, solver_cpu_s
     report.n_computed = len(out)
 
     if out:
