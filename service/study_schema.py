@@ -32,9 +32,9 @@ Level = Literal["L1", "L2-I", "L2-II"]
 Ground = Literal["G0", "G1", "G2", "G3", "G4", "G5", "G6", "G7"]
 Hysteresis = Literal["standard", "bilinear", "linear"]
 
-PeriodS = Annotated[float, Field(gt=0.0, le=100.0, description="s")]
-TeqS = Annotated[float, Field(gt=0.0, le=20.0, description="s")]
-WsKNm = Annotated[float, Field(gt=0.0, le=10_000.0, description="kN/m")]
+PeriodS = Annotated[float, Field(ge=0.02, le=100.0, description="s")]
+TeqS = Annotated[float, Field(ge=0.02, le=20.0, description="s")]
+WsKNm = Annotated[float, Field(ge=0.1, le=10_000.0, description="kN/m")]
 AmplitudeGal = Annotated[float, Field(gt=0.0, le=10_000.0, description="gal")]
 
 MAX_GRID = 100  # T_eq and w_s values
@@ -42,6 +42,8 @@ MAX_PERIODS = 1000
 MAX_AMPLITUDES = 50
 MAX_RECORDS = 1000
 MAX_OVERRIDES = 100
+MAX_MOTION_SAMPLES = 1_000_000  # solver.motion.MAX_SAMPLES: samples of one sine input
+MAX_CASE_STEPS = 20_000_000  # solver steps of one case (duration / dt)
 
 
 class DefinitionError(ValueError):
@@ -125,7 +127,18 @@ class SineSuite(_Strict):
             raise ValueError(
                 f"ramp_cycles ({self.ramp_cycles}) must be <= cycles / 2 ({self.cycles / 2})"
             )
+        for p in self.period_values():
+            n = (p * self.cycles + self.free_vibration_s) / min(0.01, p / 100.0)
+            if n > MAX_MOTION_SAMPLES:
+                raise ValueError(
+                    f"period {p:g} s with {self.cycles} cycles and {self.free_vibration_s:g} s "
+                    f"of free vibration needs {n:.3g} samples; at most {MAX_MOTION_SAMPLES:,}"
+                )
         return self
+
+    def max_duration_s(self) -> float:
+        """Duration of the longest sine input, s."""
+        return max(self.period_values()) * self.cycles + self.free_vibration_s
 
     def period_values(self) -> list[float]:
         """The input periods, s."""
@@ -233,7 +246,7 @@ class SolverOptions(_Strict):
     """Solver options; None means each model's default step."""
 
     #: time step, s (None: the model's default, chosen by its dt-convergence test)
-    dt: float | None = Field(default=None, gt=0.0, le=0.05)
+    dt: float | None = Field(default=None, ge=1e-5, le=0.05)
 
 
 class StudyDefinition(_Strict):
@@ -251,6 +264,18 @@ class StudyDefinition(_Strict):
     @classmethod
     def _unique(cls, v: list[str]) -> list[str]:
         return _no_duplicates("models", v)
+
+    @model_validator(mode="after")
+    def _bounded_steps(self) -> StudyDefinition:
+        sine = self.suites.sine
+        if self.solver.dt is not None and sine is not None:
+            steps = sine.max_duration_s() / self.solver.dt
+            if steps > MAX_CASE_STEPS:
+                raise ValueError(
+                    f"solver.dt: {self.solver.dt:g} s gives {steps:.3g} steps for the longest "
+                    f"sine input; at most {MAX_CASE_STEPS:,} steps per case"
+                )
+        return self
 
     def resolved(self) -> dict[str, Any]:
         """The definition with every default filled in (JSON-compatible), as stored."""

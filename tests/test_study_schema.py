@@ -138,3 +138,33 @@ def test_small_study_split_for_parallelism_but_not_below_minimum():
     batches = expansion.make_batches(costs, workers=2, settings=st)
     assert expansion.n_batches(batches) == 8  # 0.5 s each: >= 4 per worker would be 0.5 s
     assert expansion.n_batches(expansion.make_batches([0.01] * 20, 2, st)) == 1
+
+
+def test_physical_bounds_reject_degenerate_values() -> None:
+    """Sub-normal periods, weights and steps are refused with the field named (schemathesis)."""
+    import pytest
+
+    from service.study_schema import DefinitionError, parse_definition
+
+    base = {
+        "name": "x",
+        "structure": {"T_eq": [0.5], "w_s": [18]},
+        "suites": {"sine": {"periods": [0.5], "amplitudes_gal": [200]}},
+    }
+    for path, value, field in (
+        (("structure", "T_eq"), [5e-324], "structure.T_eq[0]"),
+        (("structure", "w_s"), [1e-9], "structure.w_s[0]"),
+        (("suites", "sine", "periods"), [5e-324], "suites.sine.periods[0]"),
+    ):
+        data = __import__("copy").deepcopy(base)
+        node = data
+        for key in path[:-1]:
+            node = node[key]
+        node[path[-1]] = value
+        with pytest.raises(DefinitionError, match=field.replace("[", r"\[").replace("]", r"\]")):
+            parse_definition(data)
+    with pytest.raises(DefinitionError, match="solver.dt"):
+        parse_definition({**base, "solver": {"dt": 5e-324}})
+    long = {**base, "suites": {"sine": {"periods": [0.05], "free_vibration_s": 600}}}
+    with pytest.raises(DefinitionError, match="samples"):
+        parse_definition(long)
