@@ -24,101 +24,21 @@ import os
 import statistics
 import sys
 import time
-from contextlib import contextmanager
+from pathlib import Path
 
 import numpy as np
 
-from solver import Motion, Structure, run_simplified
+from solver import run_simplified
 from solver.simplified import MAX_ITER, TOL, sdof_kernel
 
-DT = 0.01
-
-
-@contextmanager
-def quiet():
-    """Silence OpenSees' C-level output on file descriptors 1 and 2."""
-    sys.stdout.flush()
-    sys.stderr.flush()
-    saved = [os.dup(1), os.dup(2)]
-    null = os.open(os.devnull, os.O_WRONLY)
-    try:
-        os.dup2(null, 1)
-        os.dup2(null, 2)
-        yield
-    finally:
-        os.dup2(saved[0], 1)
-        os.dup2(saved[1], 2)
-        for fd in (*saved, null):
-            os.close(fd)
-
-
-def cases(n: int, seed: int = 7) -> list[tuple[Structure, Motion]]:
-    """n bilinear (structure, motion) pairs; motions 12-15 s at dt = 0.01 s."""
-    rng = np.random.default_rng(seed)
-    out = []
-    for i in range(n):
-        k_hy = float(rng.uniform(0.2, 0.6))
-        s = Structure(
-            T_eq=float(rng.uniform(0.2, 2.0)),
-            w_s=float(rng.uniform(60.0, 250.0)),
-            k_hy=k_hy,
-            k_hmax=k_hy,
-            hysteresis="bilinear",
-            damping=float(rng.uniform(0.0, 0.05)),
-        )
-        if i % 2 == 0:
-            period = float(rng.uniform(0.3, 3.0))
-            cycles = max(2, int(10.0 / period))
-            m = Motion.sine(period, float(rng.uniform(200, 1500)), cycles=cycles, dt=DT)
-        else:
-            t = np.arange(int(12.0 / DT) + 1) * DT
-            freqs = rng.uniform(0.3, 5.0, 8)
-            phases = rng.uniform(0, 2 * np.pi, 8)
-            acc = np.sin(np.pi * t / t[-1]) ** 2 * np.sum(
-                np.sin(2 * np.pi * freqs[:, None] * t + phases[:, None]), axis=0
-            )
-            m = Motion.from_array(acc * rng.uniform(300, 1200) / np.max(np.abs(acc)), DT)
-        out.append((s, m))
-    return out
-
-
-def opensees_build(ops, s: Structure, ag: np.ndarray) -> None:
-    """The OpenSees model of structure s under ground acceleration ag (m/s^2, step DT)."""
-    ops.wipe()
-    ops.model("basic", "-ndm", 1, "-ndf", 1)
-    ops.node(1, 0.0)
-    ops.node(2, 0.0)
-    ops.fix(1, 1)
-    ops.mass(2, s.M)
-    ops.uniaxialMaterial("Steel01", 1, s.P_y, s.K1, 0.1)
-    ops.uniaxialMaterial("Viscous", 2, s.c, 1.0)
-    ops.element("zeroLength", 1, 1, 2, "-mat", 1, 2, "-dir", 1, 1)
-    ops.timeSeries("Path", 1, "-dt", DT, "-values", *ag.tolist())
-    ops.pattern("UniformExcitation", 1, 1, "-accel", 1)
-    ops.constraints("Plain")
-    ops.numberer("Plain")
-    ops.system("FullGeneral")
-    ops.test("NormUnbalance", 1e-9 * s.P_y, 50)
-    ops.algorithm("Newton")
-    ops.integrator("Newmark", 0.5, 0.25)
-    ops.analysis("Transient")
-
-
-def run_opensees_loop(ops, s: Structure, ag: np.ndarray) -> float:
-    opensees_build(ops, s, ag)
-    peak = 0.0
-    for _ in range(ag.size - 1):
-        if ops.analyze(1, DT) != 0:
-            raise RuntimeError("OpenSees did not converge")
-        peak = max(peak, abs(ops.nodeDisp(2, 1)))
-    return peak
-
-
-def run_opensees_batch(ops, s: Structure, ag: np.ndarray) -> float:
-    opensees_build(ops, s, ag)
-    if ops.analyze(ag.size - 1, DT) != 0:
-        raise RuntimeError("OpenSees did not converge")
-    return abs(ops.nodeDisp(2, 1))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from opensees_reference import (  # noqa: E402  (the verification test's reference model)
+    DT,
+    final_disp_batch,
+    peak_stepwise,
+    quiet,
+    random_cases,
+)
 
 
 def main() -> None:
@@ -128,7 +48,7 @@ def main() -> None:
     args = ap.parse_args()
     import openseespy.opensees as ops
 
-    cs = cases(args.cases)
+    cs = random_cases(args.cases, seed=7)
     inputs = [(s, m.resampled(DT), s.hysteresis_params()) for s, m in cs]
     steps = sum(ag.size - 1 for _, ag, _ in inputs)
     hist = np.zeros((5, 0))
@@ -142,10 +62,10 @@ def main() -> None:
         return [run_simplified(s, m, dt=DT).max_disp_m for s, m in cs]
 
     def os_loop():
-        return [run_opensees_loop(ops, s, ag) for s, ag, _ in inputs]
+        return [peak_stepwise(ops, s, ag) for s, ag, _ in inputs]
 
     def os_batch():
-        return [run_opensees_batch(ops, s, ag) for s, ag, _ in inputs]
+        return [final_disp_batch(ops, s, ag) for s, ag, _ in inputs]
 
     methods = {
         "kernel": kernel,
