@@ -11,6 +11,7 @@ here) the batches not yet started are dropped and the running ones finish.
 
 from __future__ import annotations
 
+import gc
 import multiprocessing
 import os
 import signal
@@ -158,6 +159,10 @@ def run_local(
             account(run_batch(study_id, b, db_url, expected_hash))
     elif batches:
         warm_up(models)
+        # the forked children inherit the parent's objects (modules, numba dispatchers) in the
+        # permanent generation: their garbage collections neither scan them nor write to their
+        # pages (no copy-on-write of the parent's heap); undone when the pool is shut down
+        gc.freeze()
         ctx = multiprocessing.get_context("fork" if sys.platform.startswith("linux") else "spawn")
         pool = ProcessPoolExecutor(
             max_workers=min(n_workers, len(batches)), mp_context=ctx, initializer=_child_init
@@ -194,6 +199,8 @@ def run_local(
         except BaseException:
             pool.shutdown(wait=True, cancel_futures=True)
             raise
+        finally:
+            gc.unfreeze()
         pool.shutdown(wait=True)
     status, done, n_cases, _ = _counts(db_url, study_id)
     report.status = status
