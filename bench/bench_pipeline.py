@@ -11,7 +11,11 @@ The study is the sine part of the paper's Table 1 with the simplified model only
   with each result, ``results.compute_s``: motion construction + solver run) / (wall × processes);
 - the 2-versus-1 scaling of the local executor (wall with 1 process / wall with 2).
 
-Usage: ``.venv/bin/python bench/bench_pipeline.py [--celery/--no-celery] [--cases-scale F]``.
+Usage: ``.venv/bin/python bench/bench_pipeline.py [--no-celery | --only-celery]
+[--amplitudes 200]`` (``--amplitudes`` runs a smaller study, 4,320 cases per amplitude, on a
+busy machine). The CPU-time share (all CPU of the processes that run the study, parent
+included) is the figure to compare on a shared machine; the wall-time share also measures the
+other jobs.
 Needs Redis at RAILQUAKE_BENCH_REDIS_URL (default redis://127.0.0.1:6379/14) and PostgreSQL at
 RAILQUAKE_BENCH_PG_URL (default postgresql+psycopg://postgres@127.0.0.1:5432/postgres) for the
 Celery run; it creates and drops its own database and queue.
@@ -28,11 +32,12 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-STUDY = {
+STUDY: dict[str, Any] = {
     "name": "bench-table1-sine-simplified",
     "models": ["simplified"],
     "structure": {"T_eq": [0.5, 1.0, 1.5, 2.0, 2.5, 3.0],
@@ -226,7 +231,16 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--no-celery", action="store_true", help="skip the Celery run")
     ap.add_argument("--only-celery", action="store_true", help="only the Celery run")
+    ap.add_argument(
+        "--amplitudes",
+        type=float,
+        nargs="+",
+        default=None,
+        help="sine amplitudes (gal) of the study (default the paper's 50 200 1000)",
+    )
     args = ap.parse_args()
+    if args.amplitudes:
+        STUDY["suites"]["sine"]["amplitudes_gal"] = args.amplitudes
     os.environ.setdefault("RAILQUAKE_CODE_FINGERPRINT", "false")  # shared, edited source tree
     with tempfile.TemporaryDirectory(prefix="railquake-bench-") as d:
         tmp = Path(d)
