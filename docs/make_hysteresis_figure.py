@@ -2,9 +2,12 @@
 
 The same path drives each rule through :func:`solver.hysteresis.drive`: cycles of growing
 amplitude (1, 2, 4, 6 d_y) with inner loops: after the +4 d_y peak the path reverses at
--1 d_y (force still negative: a last unloading point on the negative side), at +2.5 d_y
-(a last unloading point on the positive side), then heads to -4 d_y, reverses at -2.5 d_y
-and -3.5 d_y, before the +/-6 d_y cycle. The colour runs from dark (start) to light (end).
+-1 d_y (force still negative: an unloading point U- on the negative side), at +2.5 d_y (an
+unloading point U+ on the positive side), then makes a nested loop 0.8 -> 2.0 -> 1.2 (2.0 d_y
+is a second, newer unloading point U+' inside U+) and reloads to 3 d_y: the reload passes
+U+' and then U+ and goes on towards the peak on the line it left at U+ (the memory of rule
+4). Then it heads to -4 d_y, reverses at -2.5 d_y and -3.5 d_y, before the +/-6 d_y cycle.
+The colour runs from dark (start) to light (end).
 Axes are normalised: d / d_y and f / P_y.
 Usage: ``.venv/bin/python docs/make_hysteresis_figure.py [output.png]``.
 """
@@ -25,7 +28,7 @@ from solver import Structure  # noqa: E402
 from solver import hysteresis as hy  # noqa: E402
 
 #: turning points of the cyclic test, in units of d_y
-TURNS = [1, -1, 2, -2, 4, -1, 2.5, -4, -2.5, -3.5, 6, -6, 0]
+TURNS = [1, -1, 2, -2, 4, -1, 2.5, 0.8, 2.0, 1.2, 3.0, -4, -2.5, -3.5, 6, -6, 0]
 
 
 def path(turns: list[float], step: float = 0.01) -> tuple[np.ndarray, list[int]]:
@@ -63,7 +66,12 @@ def main(out: Path) -> None:
             xs = np.linspace(-6.5, 6.5, 400)
             skel = [np.sign(v) * hy.skeleton(P, abs(v) * s.d_y)[0] / s.P_y for v in xs]
             ax.plot(xs, skel, "--", lw=0.8, color="0.5", label="skeleton")
-            for j, label, xy in ((5, "U- (-1 d_y)", (-5.5, 0.6)), (6, "U+ (2.5 d_y)", (2.0, -0.9))):
+            marks = (
+                (5, "U- (-1 d_y)", (-5.5, 0.6)),
+                (6, "U+ (2.5 d_y)", (2.6, -0.5)),
+                (8, "U+' (2.0 d_y, nested)", (0.6, -1.0)),
+            )
+            for j, label, xy in marks:
                 i = turn_idx[j]
                 ax.plot(x[i], y[i], "o", ms=4, color="C3")
                 ax.annotate(label, (x[i], y[i]), xy, fontsize=8, arrowprops={"arrowstyle": "->"})

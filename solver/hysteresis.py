@@ -30,7 +30,10 @@ isotropic hardening)
        therefore closes where it started and the outer branch carries on as if it had not
        happened (Masing-type memory), so a closed loop dissipates. Reaching the skeleton
        forgets all the points of that side. If a side's stack is full, a new point drops its
-       oldest point (only loops nested more than NMEM deep lose memory).
+       oldest point (only loops nested more than NMEM deep lose memory). A reloading line is
+       never flatter than K3: aimed at a point of almost the same force it runs at K3, and a
+       point that is no longer ahead of the path or not above its force when it comes to the
+       top of the stack is forgotten as well.
 
 Displacements are in m, forces in N, stiffnesses in N/m. ``trial`` evaluates the force at a
 new displacement reached monotonically from the committed state (the path may cross several

@@ -208,13 +208,19 @@ def test_standard_nested_loop_dissipates():
     (about -0.022 P_y d_y): yield to -4 d_y, reload to U = +0.6 d_y, then 0 -> 0.2 -> -0.3 ->
     0.6 d_y. With the memory it dissipates, and it dissipates the same as its two loops taken
     apart (0.6 -> 0 -> 0.2 -> 0.6 plus 0.2 -> -0.3 -> 0.2: the inner loop closes at 0.2 and
-    the outer branch continues unchanged), within the quadrature tolerance."""
+    the outer branch continues unchanged; here the outer loop is elastic, work 0)."""
     nested = _loop_work("standard", [-4.0, 0.6], [0.0, 0.2, -0.3])
     assert nested > 1e-3
     outer = _loop_work("standard", [-4.0, 0.6], [0.0, 0.2])
     inner = _loop_work("standard", [-4.0, 0.6, 0.0, 0.2], [-0.3])
-    assert nested == pytest.approx(outer + inner, abs=1e-3)
+    assert nested == pytest.approx(outer + inner, abs=1e-9)
     assert _loop_work("standard", [-4.0, 0.6], [0.0, -0.3]) > 0.0
+    # the same decomposition with a yielding outer loop: 1.5 -> -2 -> 0.5 (-> -1 -> 0.5) -> 1.5
+    nested = _loop_work("standard", [-4.0, 1.5], [-2.0, 0.5, -1.0])
+    outer = _loop_work("standard", [-4.0, 1.5], [-2.0, 0.5])
+    inner = _loop_work("standard", [-4.0, 1.5, -2.0, 0.5], [-1.0])
+    assert outer > 0.5 and inner > 0.05
+    assert nested == pytest.approx(outer + inner, abs=1e-9)
 
 
 def _force_at(P: np.ndarray, turns: list[float], value: float, leg: int) -> float:
@@ -240,9 +246,9 @@ def _force_at(P: np.ndarray, turns: list[float], value: float, leg: int) -> floa
 )
 def test_standard_inner_loop_closes_where_it_started(history, back, ahead, p):
     """Memory (rule 4): after any history ending at R, reached moving in direction s with the
-    force on that side (s f(R) > 0), an excursion back by ``back`` d_y and a return to R land
-    on f(R) again, and the path onwards (``ahead`` d_y beyond R) is the one without the
-    excursion (the same displacement samples, compared one by one)."""
+    force on that side (s f(R) >= 0.05 P_y, see below), an excursion back by ``back`` d_y and
+    a return to R land on f(R) again, and the path onwards (``ahead`` d_y beyond R) is the one
+    without the excursion (the same displacement samples, compared one by one)."""
     P = _params("standard", *p)
     dy = P[hy.P_DY]
     pts = [0.0, *history]
@@ -252,7 +258,9 @@ def test_standard_inner_loop_closes_where_it_started(history, back, ahead, p):
     r = history[-1]
     pre = _refine(history, dy)
     f_pre, _ = _drive(P, pre)
-    if s * f_pre[-1] <= 1e-6 * P[hy.P_FY]:
+    if s * f_pre[-1] <= 0.05 * P[hy.P_FY]:
+        # (a point at almost zero force: the reload towards it would be flatter than K3, runs
+        # at K3 instead, rises above the point's force before reaching it and forgets it)
         return
     loop = _refine([r - s * back, r], dy, start=r)[1:]
     onward = _refine([r + s * ahead], dy, start=r)[1:]
