@@ -229,7 +229,8 @@ def trial(P: np.ndarray, S: np.ndarray, T: np.ndarray, d_new: float) -> tuple[fl
             b_u, b_n, b_mem = S_DUP, S_NUP, S_MEMP
             d_other = S[S_DP]
         # rule 4: a reversal with the force still on the side left records an unloading point
-        if S[S_DIR] == -s and s * f < 0.0:
+        # (not at that side's peak, which is remembered anyway)
+        if S[S_DIR] == -s and s * f < 0.0 and -s * d < d_other - _EPS * max(dy, d_other):
             _push(S, T, b_n, b_u, b_mem, d, f)
         x = s * d
         y = s * f

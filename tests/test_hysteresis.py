@@ -272,20 +272,26 @@ def test_standard_inner_loop_closes_where_it_started(history, back, ahead, p):
 
 
 def test_standard_deep_nesting():
-    """NMEM nested loops on each side after a yield excursion (turning points shrinking towards
-    zero, then growing back out): every loop closes at its own reversal point on the way out,
-    and the whole closed path dissipates. One level deeper than the memory, the oldest point
-    is dropped (the path then passes it on the line to the peak) but the response stays
-    finite and inside the envelope."""
+    """Loops nested NMEM deep on each side after a yield excursion (turning points shrinking
+    towards zero, then growing back out): the memory fills up exactly, every loop closes at
+    its own reversal point on the way out, and the whole closed path dissipates. Two levels
+    deeper, each side's oldest points are dropped (the path then passes them on the line to
+    the peak), and the response stays finite and inside the envelope."""
     P = _params("standard", 0.5, 1.2)
     nm = hy.NMEM
-    amps = list(np.linspace(5.0, 0.5, nm))
+    amps = list(np.round(np.linspace(5.0, 0.5, nm + 1), 2))  # on the sub-step grid; 5.0: peak
     inward = [v for a in amps for v in (a, -a + 0.1)]  # R+_1, R-_1, R+_2, ... (nested)
-    outward = [6.0]
-    turns = [-6.0, *inward, *outward]
+    turns = [-6.0, *inward, 6.0]
     d = _refine(turns, P[hy.P_DY])
-    f, _ = _drive(P, d)
-    assert np.all(np.isfinite(f))
+    S = np.empty(hy.NSTATE)
+    T = np.empty(hy.NSTATE)
+    hy.init_state(P, S)
+    deepest = 0.0
+    for x in d:
+        hy.trial(P, S, T, x)
+        hy.commit(S, T)
+        deepest = max(deepest, S[hy.S_NUP], S[hy.S_NUN])
+    assert deepest == nm
     # the last leg (from the innermost negative point out to +6 d_y) passes each positive
     # reversal point with its recorded force: the loops closed in turn
     for j, a in enumerate(amps):
@@ -293,7 +299,7 @@ def test_standard_deep_nesting():
         assert _force_at(P, turns, a, len(turns) - 1) == pytest.approx(f_rec, abs=1e-9)
     work, tol = _closed_work(P, [-6.0, 5.0], [*inward[1:], 5.0])
     assert work >= -tol
-    # one level too deep: no failure, force within the skeleton envelope
+    # two levels too deep: no failure, force within the skeleton envelope
     deeper = [-6.0, *[v for a in np.linspace(5.0, 0.5, nm + 3) for v in (a, -a + 0.1)], 6.0]
     f2, _ = _drive(P, _refine(deeper, P[hy.P_DY]))
     assert np.all(np.isfinite(f2)) and np.max(np.abs(f2)) <= P[hy.P_FM] * 1.01
