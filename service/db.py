@@ -102,6 +102,14 @@ def session_scope(url: str | None = None) -> Iterator[Session]:
         session.close()
 
 
+def after_fork() -> None:
+    """In a forked child: a fresh connection pool for every engine (the parent's connections are
+    left alone), keeping the engines themselves, with their compiled-statement caches and the
+    schema check already done, so that the child does not compile its statements again."""
+    for engine in list(_engines.values()):
+        engine.dispose(close=False)
+
+
 def dispose_engines(close: bool = True) -> None:
     """Forget every engine of this process (``close=False`` in a forked child: leave the parent's
     connections alone; the schema check already done is kept). ``close=True`` also forgets which

@@ -474,6 +474,20 @@ def _fail_study(session_factory: Callable[[], Session], study_id: int, message: 
         )
 
 
+#: a batch number no case has (batches are numbered from 0)
+NO_BATCH = -1
+
+
+def prepare_batches(
+    study_id: int, db_url: str | None = None, expected_hash: str | None = None
+) -> None:
+    """Run :func:`run_batch` on a batch without cases (:data:`NO_BATCH`) in this process: the
+    study is loaded and checked and a queued study marked running, nothing is computed, and the
+    batch's statements are compiled into the engine's cache, which processes forked afterwards
+    inherit (the local executor calls it before forking its pool)."""
+    run_batch(study_id, NO_BATCH, db_url, expected_hash)
+
+
 def run_batch(
     study_id: int,
     batch: int,

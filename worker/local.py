@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 from sqlalchemy import func, select
 from sqlalchemy.exc import OperationalError
 
-from worker.batch import BatchReport, run_batch
+from worker.batch import BatchReport, prepare_batches, run_batch
 
 MAX_RETRIES = 3
 POLL_S = 0.5  # how often the study's status is checked for a cancel, s
@@ -49,11 +49,12 @@ class LocalReport:
 
 
 def _child_init() -> None:
-    """Pool initializer: forget the parent's database engines, leave Ctrl-C to the parent."""
+    """Pool initializer: new connections for the parent's engines (whose compiled statements are
+    kept, see :func:`service.db.after_fork`), leave Ctrl-C to the parent."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     from service import db
 
-    db.dispose_engines(close=False)
+    db.after_fork()
 
 
 def warm_up(models: set[str]) -> None:
@@ -159,6 +160,8 @@ def run_local(
             account(run_batch(study_id, b, db_url, expected_hash))
     elif batches:
         warm_up(models)
+        # compile the batch's statements once here rather than in every child (~20 ms each)
+        prepare_batches(study_id, db_url, expected_hash)
         # the forked children inherit the parent's objects (modules, numba dispatchers) in the
         # permanent generation: their garbage collections neither scan them nor write to their
         # pages (no copy-on-write of the parent's heap); undone when the pool is shut down
