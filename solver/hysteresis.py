@@ -22,11 +22,12 @@ isotropic hardening)
        reached on the side the motion heads to, or at its yield point if that side has not
        yielded yet.
     4. Inner loops, with memory: each reversal while the force is still on the side being
-       left records an *unloading point* of that side on a stack of up to :data:`NMEM` points
-       per side (the newest on top). A later move towards that side aims at the newest
-       recorded point ahead of it; when the path reaches that point the point is forgotten
-       and the move continues on the line it was on before the inner loop (aimed at the next
-       older point, then at the peak, rule 3, then along the skeleton, rule 1). An inner loop
+       left (and not at that side's peak) records an *unloading point* of that side on a
+       stack of up to :data:`NMEM` points per side (the newest on top). A later move towards
+       that side aims at the newest recorded point ahead of it; when the path reaches that
+       point the point is forgotten and the move continues on the line it was on before the
+       inner loop (aimed at the next older point, then at the peak, rule 3, then along the
+       skeleton, rule 1). An inner loop
        therefore closes where it started and the outer branch carries on as if it had not
        happened (Masing-type memory), so a closed loop dissipates. Reaching the skeleton
        forgets all the points of that side. If a side's stack is full, a new point drops its
