@@ -27,9 +27,9 @@ isotropic hardening)
        that side aims at the newest recorded point ahead of it; when the path reaches that
        point the point is forgotten and the move continues on the line it was on before the
        inner loop (aimed at the next older point, then at the peak, rule 3, then along the
-       skeleton, rule 1). An inner loop
-       therefore closes where it started and the outer branch carries on as if it had not
-       happened (Masing-type memory), so a closed loop dissipates. Reaching the skeleton
+       skeleton, rule 1). An inner loop therefore closes where it started and the outer
+       branch carries on as if it had not happened (Masing-type memory), so a closed loop
+       dissipates. Reaching the skeleton
        forgets all the points of that side. If a side's stack is full, a new point drops its
        oldest point (only loops nested more than NMEM deep lose memory). A reloading line is
        never flatter than K3: aimed at a point of almost the same force it runs at K3, and a
