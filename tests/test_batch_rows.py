@@ -98,3 +98,16 @@ def test_dumps_summary_is_json_dumps(d):
 def test_dumps_summary_refuses_non_finite_like_json(bad):
     with pytest.raises(ValueError):
         wb.dumps_summary({"a": 1.0, "b": bad})
+
+
+@pytest.mark.parametrize(
+    "energy",
+    [{}, {"input": 2.0, "50%": 1e-300, "é": -0.0}, {"input": 1e308, "kinetic": 1e308}],
+)
+def test_fast_row_energy_template_matches_json(energy):
+    res = solver.Result(
+        max_disp_m=0.01, residual_disp_m=0.0, max_abs_acc_m_s2=2.0, status="ok", n_steps=5,
+        dt=0.01, max_force_N=3.0, newton_iterations=5, energy=energy,
+    )  # fmt: skip
+    fast, ref = _both(res)
+    assert fast is not None and _same(fast, ref), (fast, ref)

@@ -308,14 +308,39 @@ def _fast_values(
         if v - v != 0.0:  # NaN or ±inf: NULL, and the key kept in the JSON summary
             vals[i] = None
             extras[_NULLABLE[i]] = None
-    for k, e in result.energy.items():
-        e = float(e)
-        extras[f"energy_{k}"] = e if e - e == 0.0 else None
+    energy = result.energy
+    summary: Any = None
+    if summary_out is dumps_summary and not extras:
+        # the usual case: the JSON text is the energy terms alone, written with a template
+        ev = [float(e) for e in energy.values()]
+        total = sum(ev)
+        if total - total == 0.0:  # every term finite (else NaN/inf: the dict path below)
+            keys = tuple(energy)
+            tmpl = _ENERGY_JSON.get(keys) or _energy_template(keys)
+            summary = tmpl % tuple(map(float.__repr__, ev))
+    if summary is None:
+        for k, e in energy.items():
+            e = float(e)
+            extras[f"energy_{k}"] = e if e - e == 0.0 else None
+        summary = summary_out(extras)
     d, r, a, dt, f = vals
     return (
         case_id, study_id, status, status == "wheel_unloaded", d or 0.0, r, a, f, None, None,
-        None, n_steps, dt, iters, compute_s, compute_cpu_s, version, summary_out(extras), stamp,
+        None, n_steps, dt, iters, compute_s, compute_cpu_s, version, summary, stamp,
     )  # fmt: skip
+
+
+_ENERGY_JSON: dict[tuple[Any, ...], str] = {}
+
+
+def _energy_template(keys: tuple[Any, ...]) -> str:
+    """The JSON text of a summary holding only the energy terms ``keys``, with a ``%s`` for each
+    value (the keys escaped as the json module does)."""
+    items = [_ENCODE(f"energy_{k}").replace("%", "%%") + ": %s" for k in keys]
+    tmpl = "{" + ", ".join(items) + "}"
+    if len(_ENERGY_JSON) < 64:
+        _ENERGY_JSON[keys] = tmpl
+    return tmpl
 
 
 _ENCODE = json.JSONEncoder(allow_nan=False).encode
