@@ -179,6 +179,114 @@ def _push(
     T[i_n] = n + 1
 
 
+@_njit(inline="always", **_KERNEL)
+def _trial_standard(
+    P: np.ndarray, S: np.ndarray, T: np.ndarray, d_new: float
+) -> tuple[float, float]:
+    """The standard rule's part of :func:`trial` (T's header already copied from S)."""
+    K1 = P[P_K1]
+    k = K1
+    d = S[S_D]
+    f = S[S_F]
+    delta = d_new - d
+    if delta == 0.0:
+        T[S_D] = d_new
+        return f, S[S_K]
+    K2 = P[P_K2]
+    K3 = P[P_K3]
+    dy = P[P_DY]
+    # the side ahead (a) and the side behind (b) of the move; canonical frame: x = s d
+    if delta > 0.0:
+        s = 1.0
+        a_p, a_u, a_n, a_mem = S_DP, S_DUP, S_NUP, S_MEMP
+        b_u, b_n, b_mem = S_DUN, S_NUN, S_MEMN
+        d_other = -S[S_DN]
+    else:
+        s = -1.0
+        a_p, a_u, a_n, a_mem = S_DN, S_DUN, S_NUN, S_MEMN
+        b_u, b_n, b_mem = S_DUP, S_NUP, S_MEMP
+        d_other = S[S_DP]
+    # rule 4: a reversal with the force still on the side left records an unloading point
+    # (not at that side's peak, which is remembered anyway)
+    if S[S_DIR] == -s and s * f < 0.0 and -s * d < d_other - _EPS * max(dy, d_other):
+        _push(S, T, b_n, b_u, b_mem, d, f)
+    x = s * d
+    y = s * f
+    x_new = s * d_new
+    done = False
+    y_new = 0.0
+    # rule 2: unloading from the side behind
+    if y < 0.0:
+        ku = K1 * max(d_other / dy, 1.0) ** (-P[P_ALPHA])
+        x_zero = x - y / ku
+        if x_new <= x_zero:
+            y_new = y + ku * (x_new - x)
+            k = ku
+            done = True
+        else:
+            x = x_zero
+            y = 0.0
+    if not done:
+        # rules 4 and 3: towards the newest unloading point ahead, the older ones, the peak
+        xp = s * S[a_p]
+        yp = s * S[a_p + 1]
+        n = int(S[a_n])
+        scale = _EPS * max(dy, abs(x))
+        xt = xp
+        yt = yp
+        for _ in range(2 * NMEM + 2):  # each point: aim, then forget; then the peak
+            if n > 0:
+                xt = s * T[a_u]
+                yt = s * T[a_u + 1]
+                if not (xt > x + scale and xt < xp - scale and yt > y):
+                    # passed (or not ahead): forget it, look at the next older point
+                    n -= 1
+                    if n > 0:
+                        T[a_u] = S[a_mem + 2 * (n - 1)]
+                        T[a_u + 1] = S[a_mem + 2 * (n - 1) + 1]
+                    continue
+            elif xp > x + scale:
+                xt = xp
+                yt = yp
+            else:
+                break
+            kr = (yt - y) / (xt - x)
+            if kr < K3:
+                kr = K3
+            if x_new <= xt:
+                y_new = y + kr * (x_new - x)
+                k = kr
+                done = True
+                break
+            y = y + kr * (xt - x)
+            x = xt
+            if n == 0:
+                break  # at the peak: on to the skeleton
+        if done:
+            T[a_n] = n
+            if n == 0:
+                T[a_u] = S[a_p]
+                T[a_u + 1] = S[a_p + 1]
+    if not done:
+        # rule 1: on the skeleton beyond the peak; the side's memory is cleared
+        ys, k = _skeleton(K1, K2, K3, dy, P[P_FY], P[P_DM], P[P_FM], x_new)
+        if ys < y:  # never drop below the branch we arrive on (continuity guard)
+            ys = y + K3 * (x_new - x)
+            k = K3
+        y_new = ys
+        T[a_p] = d_new
+        T[a_p + 1] = s * ys
+        T[a_u] = d_new
+        T[a_u + 1] = s * ys
+        T[a_n] = 0.0
+    f_new = s * y_new
+    T[S_DIR] = s
+    T[S_D] = d_new
+    T[S_F] = f_new
+    T[S_K] = k
+    return f_new, k
+
+
 @_kernel
 def trial(P: np.ndarray, S: np.ndarray, T: np.ndarray, d_new: float) -> tuple[float, float]:
     """Force (N) and tangent (N/m) at displacement d_new (m) from committed state S.
@@ -191,17 +299,10 @@ def trial(P: np.ndarray, S: np.ndarray, T: np.ndarray, d_new: float) -> tuple[fl
     T[S_WLEN] = 0.0
     code = int(P[P_CODE])
     K1 = P[P_K1]
-    k = K1
-    d = S[S_D]
-    f = S[S_F]
-    delta = d_new - d
-    if code == LINEAR:
-        f_new = K1 * d_new
-        k = K1
-    elif code == BILINEAR:
+    if code == BILINEAR:
         K2 = P[P_K2]
         shift = P[P_FY] * (1.0 - K2 / K1)
-        f_new = f + K1 * delta
+        f_new = S[S_F] + K1 * (d_new - S[S_D])
         k = K1
         upper = K2 * d_new + shift
         lower = K2 * d_new - shift
@@ -211,99 +312,11 @@ def trial(P: np.ndarray, S: np.ndarray, T: np.ndarray, d_new: float) -> tuple[fl
         elif f_new < lower:
             f_new = lower
             k = K2
+    elif code == LINEAR:
+        f_new = K1 * d_new
+        k = K1
     else:
-        if delta == 0.0:
-            T[S_D] = d_new
-            return f, S[S_K]
-        K2 = P[P_K2]
-        K3 = P[P_K3]
-        dy = P[P_DY]
-        # the side ahead (a) and the side behind (b) of the move; canonical frame: x = s d
-        if delta > 0.0:
-            s = 1.0
-            a_p, a_u, a_n, a_mem = S_DP, S_DUP, S_NUP, S_MEMP
-            b_u, b_n, b_mem = S_DUN, S_NUN, S_MEMN
-            d_other = -S[S_DN]
-        else:
-            s = -1.0
-            a_p, a_u, a_n, a_mem = S_DN, S_DUN, S_NUN, S_MEMN
-            b_u, b_n, b_mem = S_DUP, S_NUP, S_MEMP
-            d_other = S[S_DP]
-        # rule 4: a reversal with the force still on the side left records an unloading point
-        # (not at that side's peak, which is remembered anyway)
-        if S[S_DIR] == -s and s * f < 0.0 and -s * d < d_other - _EPS * max(dy, d_other):
-            _push(S, T, b_n, b_u, b_mem, d, f)
-        x = s * d
-        y = s * f
-        x_new = s * d_new
-        done = False
-        y_new = 0.0
-        # rule 2: unloading from the side behind
-        if y < 0.0:
-            ku = K1 * max(d_other / dy, 1.0) ** (-P[P_ALPHA])
-            x_zero = x - y / ku
-            if x_new <= x_zero:
-                y_new = y + ku * (x_new - x)
-                k = ku
-                done = True
-            else:
-                x = x_zero
-                y = 0.0
-        if not done:
-            # rules 4 and 3: towards the newest unloading point ahead, the older ones, the peak
-            xp = s * S[a_p]
-            yp = s * S[a_p + 1]
-            n = int(S[a_n])
-            scale = _EPS * max(dy, abs(x))
-            xt = xp
-            yt = yp
-            for _ in range(2 * NMEM + 2):  # each point: aim, then forget; then the peak
-                if n > 0:
-                    xt = s * T[a_u]
-                    yt = s * T[a_u + 1]
-                    if not (xt > x + scale and xt < xp - scale and yt > y):
-                        # passed (or not ahead): forget it, look at the next older point
-                        n -= 1
-                        if n > 0:
-                            T[a_u] = S[a_mem + 2 * (n - 1)]
-                            T[a_u + 1] = S[a_mem + 2 * (n - 1) + 1]
-                        continue
-                elif xp > x + scale:
-                    xt = xp
-                    yt = yp
-                else:
-                    break
-                kr = (yt - y) / (xt - x)
-                if kr < K3:
-                    kr = K3
-                if x_new <= xt:
-                    y_new = y + kr * (x_new - x)
-                    k = kr
-                    done = True
-                    break
-                y = y + kr * (xt - x)
-                x = xt
-                if n == 0:
-                    break  # at the peak: on to the skeleton
-            if done:
-                T[a_n] = n
-                if n == 0:
-                    T[a_u] = S[a_p]
-                    T[a_u + 1] = S[a_p + 1]
-        if not done:
-            # rule 1: on the skeleton beyond the peak; the side's memory is cleared
-            ys, k = _skeleton(K1, K2, K3, dy, P[P_FY], P[P_DM], P[P_FM], x_new)
-            if ys < y:  # never drop below the branch we arrive on (continuity guard)
-                ys = y + K3 * (x_new - x)
-                k = K3
-            y_new = ys
-            T[a_p] = d_new
-            T[a_p + 1] = s * ys
-            T[a_u] = d_new
-            T[a_u + 1] = s * ys
-            T[a_n] = 0.0
-        f_new = s * y_new
-        T[S_DIR] = s
+        return _trial_standard(P, S, T, d_new)
     T[S_D] = d_new
     T[S_F] = f_new
     T[S_K] = k
