@@ -26,6 +26,7 @@ demo: $(STAMP)
 lint: $(STAMP)
 	.venv/bin/ruff check .
 	.venv/bin/ruff format --check .
+	.venv/bin/mypy solver service worker
 
 test: lint
 	$(PY) -m pytest -q
