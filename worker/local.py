@@ -161,7 +161,10 @@ def run_local(
     elif batches:
         warm_up(models)
         # compile the batch's statements once here rather than in every child (~20 ms each)
-        prepare_batches(study_id, db_url, expected_hash)
+        try:
+            prepare_batches(study_id, db_url, expected_hash)
+        except OperationalError:
+            pass  # transient ("database is locked"): the batches check and retry themselves
         # the forked children inherit the parent's objects (modules, numba dispatchers) in the
         # permanent generation: their garbage collections neither scan them nor write to their
         # pages (no copy-on-write of the parent's heap); undone when the pool is shut down
