@@ -209,9 +209,10 @@ def fig7(path: Path) -> dict:
         ax.legend(fontsize=8)
         ax = axes[4][j]
         ax.plot(t, h["flange_force"] / 1e3, "C3", lw=0.8, label="flange (wheelset 1)")
-        ax.plot(t, h["creep_force_lateral"] / 1e3, "C0", lw=0.8, label="lateral creep (wheelset 1)")
-        ax.axhline(19.6, color="0.5", ls=":", lw=0.8)
-        ax.axhline(-19.6, color="0.5", ls=":", lw=0.8)
+        ax.plot(t, h["creep_force_lateral"] / 1e3, "C0", lw=0.8, label="lateral creep, both wheels")
+        # the paper's kinetic friction bound, 19.6 kN a wheel, for the wheelset's two wheels
+        ax.axhline(2 * 19.6, color="0.5", ls=":", lw=0.8, label="2 x 19.6 kN")
+        ax.axhline(-2 * 19.6, color="0.5", ls=":", lw=0.8)
         ax.set_ylabel("wheel-rail lateral force (kN)")
         ax.set_xlabel("t (s)")
         ax.legend(fontsize=8)
