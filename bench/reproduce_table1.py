@@ -59,10 +59,12 @@ def _cli(args: list[str], env: dict[str, str]) -> str:
     return p.stdout
 
 
-def run_study(env: dict[str, str], workers: int) -> tuple[int, float]:
-    """Run Table 1; return (study id, wall time s)."""
+def run_study(
+    env: dict[str, str], workers: int, study_file: str = "examples/paper-table1.toml"
+) -> tuple[int, float]:
+    """Run the study file (Table 1 by default); return (study id, wall time s)."""
     t0 = time.perf_counter()
-    out = _cli(["study", "run", "examples/paper-table1.toml", "--workers", str(workers)], env)
+    out = _cli(["study", "run", study_file, "--workers", str(workers)], env)
     wall = time.perf_counter() - t0
     print(out)
     m = re.search(r"study (\d+)", out)
@@ -110,6 +112,8 @@ def summary(csv_dir: Path) -> dict:
         for name, (lo, hi) in bands.items():
             ps = [p for p in d if lo < p <= hi and p in s]
             rat = np.array([d[p] / s[p] for p in ps])
+            if rat.size == 0:
+                continue
             row[name] = {
                 "median_det_over_simp": float(np.median(rat)),
                 "share_det_below": float(np.mean(rat < 1.0)),
@@ -144,6 +148,8 @@ def summary(csv_dir: Path) -> dict:
                 ("w_s 100-250", lambda w: 100 <= w <= 250),
             ):
                 v = np.array([x[3] for x in rows if tsel(x[1]) and wsel(x[2])])
+                if v.size == 0:
+                    continue
                 bands8[f"{level} | {tname} | {wname}"] = {
                     "min": float(v.min()),
                     "p10": float(np.percentile(v, 10)),
@@ -243,6 +249,11 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=REPO / "docs" / "reproduction")
     ap.add_argument("--study-id", type=int, default=None, help="reuse this finished study")
     ap.add_argument("--no-fig7", action="store_true")
+    ap.add_argument(
+        "--study-file",
+        default="examples/paper-table1.toml",
+        help="another study file, e.g. examples/quick.toml to check this script quickly",
+    )
     args = ap.parse_args()
     args.db.parent.mkdir(parents=True, exist_ok=True)
     args.out.mkdir(parents=True, exist_ok=True)
@@ -250,7 +261,7 @@ def main() -> None:
     os.environ.update({k: env[k] for k in ("RAILQUAKE_DATABASE_URL", "RAILQUAKE_CACHE_DIR")})
     timing = {}
     if args.study_id is None:
-        sid, wall = run_study(env, args.workers)
+        sid, wall = run_study(env, args.workers, args.study_file)
         timing = {"wall_s": wall, "workers": args.workers}
     else:
         sid = args.study_id
