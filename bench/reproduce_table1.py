@@ -170,6 +170,11 @@ def summary(csv_dir: Path) -> dict:
     return out
 
 
+def _lag(ph: dict[str, float], x: str, y: str) -> float:
+    """Phase of x minus phase of y, degrees in [-180, 180)."""
+    return float((np.degrees(ph[x] - ph[y]) + 180.0) % 360.0 - 180.0)
+
+
 def fig7(path: Path) -> dict:
     """Fig. 7-like time histories for the light deck; return the peak forces (kN)."""
     import matplotlib
@@ -222,7 +227,16 @@ def fig7(path: Path) -> dict:
         ax.set_ylabel("wheel-rail lateral force (kN)")
         ax.set_xlabel("t (s)")
         ax.legend(fontsize=8)
+        # phase of the carbody against the truck / wheelset at the input frequency (steady
+        # part, cycles 2-9), degrees; negative = the carbody lags
+        sel = (t > 2 * T_in) & (t < 9 * T_in)
+        rot = np.exp(-2j * np.pi * t[sel] / T_in)
+        ph = {k: np.angle(np.sum(h[k][sel] * rot)) for k in ("rel_disp_carbody", "rel_disp_truck")}
+        ph["rel_disp_wheelset"] = np.angle(np.sum(h["rel_disp_wheelset"][sel] * rot))
+
         peaks[f"{a:g} gal, T_in {T_in:g} s"] = {
+            "phase_carbody_minus_truck_deg": _lag(ph, "rel_disp_carbody", "rel_disp_truck"),
+            "phase_carbody_minus_wheelset_deg": _lag(ph, "rel_disp_carbody", "rel_disp_wheelset"),
             "status": det.status,
             "det_max_disp_mm": det.max_disp_m * 1e3,
             "simp_max_disp_mm": simp.max_disp_m * 1e3,
