@@ -89,7 +89,8 @@ def test_bad_study_file_names_the_field(cli, tmp_path):
     f.write_text(STUDY.replace("T_eq = [0.5, 1.0]", "T_eq = [0.5, -1.0]"))
     r = cli("study", "run", str(f))
     assert r.exit_code == 1
-    assert r.output.strip() == f"error: {f}: structure.T_eq[1]: Input should be greater than or equal to 0.02"
+    expected = "structure.T_eq[1]: Input should be greater than or equal to 0.02"
+    assert r.output.strip() == f"error: {f}: {expected}"
     f.write_text(STUDY.replace('name = "cli"', 'name = "cli"\nmodels = ["simplified"] * 2'))
     r = cli("study", "run", str(f))
     assert r.exit_code == 1 and "not valid TOML" in r.output
