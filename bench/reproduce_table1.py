@@ -175,6 +175,34 @@ def _lag(ph: dict[str, float], x: str, y: str) -> float:
     return float((np.degrees(ph[x] - ph[y]) + 180.0) % 360.0 - 180.0)
 
 
+def rolling_check() -> dict:
+    """Does the detailed > simplified band of light decks follow the car's rolling modes?
+
+    w_s 18 kN/m, T_eq 0.5 s, 50 gal, 14 sine periods 0.3-4 s, detailed / simplified peak, with
+    the air spring's lateral stiffness x0.5 / x1 / x2 (which moves the lower rolling modes).
+    """
+    from solver import Motion, Structure, Vehicle, run_detailed, run_simplified
+    from solver.detailed import modes
+
+    st = Structure(T_eq=0.5, w_s=18.0, k_hy=0.5, k_hmax=0.6)
+    periods = np.geomspace(0.3, 4.0, 14)
+    v0 = Vehicle.shinkansen()
+    out = {}
+    for scale in (0.5, 1.0, 2.0):
+        v = v0.replace(air_spring_ky=v0.air_spring_ky * scale)
+        f = np.sort(np.asarray(modes(v)[0]))[:2]
+        ratios = []
+        for T in periods:
+            m = Motion.sine(float(T), 50.0)
+            det = run_detailed(st, m, vehicle=v, keep_on_track=True)
+            ratios.append(det.max_disp_m / run_simplified(st, m).max_disp_m)
+        out[f"air_spring_ky x{scale:g}"] = {
+            "lowest_modes_hz": [float(x) for x in f],
+            "det_over_simp": {f"{T:.2f}": float(r) for T, r in zip(periods, ratios, strict=True)},
+        }
+    return out
+
+
 def fig7(path: Path) -> dict:
     """Fig. 7-like time histories for the light deck; return the peak forces (kN)."""
     import matplotlib
@@ -296,6 +324,7 @@ def main() -> None:
         print(f"wall {timing['wall_s']:.0f} s, {n} cases, {timing['cases_per_s']:.1f} cases/s")
     if not args.no_fig7:
         res["fig7"] = fig7(args.out / "fig7-time-histories.png")
+        res["rolling_check"] = rolling_check()
     (args.out / "table1-summary.json").write_text(json.dumps(res, indent=1))
     print(json.dumps({k: v for k, v in res.items() if k != "fig6a_det_over_simp"}, indent=1))
 
