@@ -615,6 +615,61 @@ def write_cases_csv(session: Session, owner: str, study_id: int, fh: TextIO) -> 
     return n
 
 
+def _write_csv(path: Path, header: list[str], rows: Iterable[list[Any]]) -> None:
+    """Write ``header`` then ``rows`` to the CSV file ``path`` (replacing it)."""
+    with path.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(header)
+        w.writerows(rows)
+
+
+def _spectra_rows(sp: list[SpectrumSeries]) -> Iterable[list[Any]]:
+    """The rows of spectra.csv: one per series and input period."""
+    for s in sp:
+        for per, d, st in zip(s.periods_s, s.max_disp_mm, s.status, strict=True):
+            yield [
+                s.model,
+                s.T_eq,
+                s.w_s,
+                s.amplitude_gal,
+                per,
+                "" if d is None else d,
+                st or "pending",
+            ]
+
+
+def _correlation_rows(cg: list[CorrelationGrid]) -> Iterable[list[Any]]:
+    """The rows of correlation.csv: one per amplitude and (T_eq, w_s) cell."""
+    for g in cg:
+        for i, T in enumerate(g.T_eq):
+            for j, ws in enumerate(g.w_s):
+                r = g.r[i][j]
+                yield [
+                    g.amplitude_gal,
+                    T,
+                    ws,
+                    "" if r is None else r,
+                    g.n_points[i][j],
+                    g.n_excluded[i][j],
+                    g.n_pending[i][j],
+                ]
+
+
+def _ratio_rows(rg: list[RatioGrid]) -> Iterable[list[Any]]:
+    """The rows of ratios.csv: one per motion and (T_eq, w_s) cell."""
+    for rgrid in rg:
+        for i, T in enumerate(rgrid.T_eq):
+            for j, ws in enumerate(rgrid.w_s):
+                vals = [
+                    rgrid.ratio[i][j],
+                    rgrid.simplified_mm[i][j],
+                    rgrid.detailed_mm[i][j],
+                    rgrid.simplified_status[i][j],
+                    rgrid.detailed_status[i][j],
+                ]
+                yield [rgrid.wave, T, ws] + ["" if v is None else v for v in vals]
+
+
 def export_csv(session: Session, owner: str, study_id: int, out_dir: str | Path) -> list[Path]:
     """Write cases.csv, spectra.csv, correlation.csv and ratios.csv into ``out_dir``; return the
     files written (correlation/ratios only when the study has them)."""
@@ -628,85 +683,37 @@ def export_csv(session: Session, owner: str, study_id: int, out_dir: str | Path)
     sp = spectra(session, owner, study_id)
     if sp:
         p = out / "spectra.csv"
-        with p.open("w", newline="") as fh:
-            w = csv.writer(fh)
-            w.writerow(
-                [
-                    "model",
-                    "T_eq_s",
-                    "w_s_kN_m",
-                    "amplitude_gal",
-                    "period_s",
-                    "max_disp_mm",
-                    "status",
-                ]
-            )
-            for s in sp:
-                for per, d, st in zip(s.periods_s, s.max_disp_mm, s.status, strict=True):
-                    w.writerow(
-                        [
-                            s.model,
-                            s.T_eq,
-                            s.w_s,
-                            s.amplitude_gal,
-                            per,
-                            "" if d is None else d,
-                            st or "pending",
-                        ]
-                    )
+        header = [
+            "model",
+            "T_eq_s",
+            "w_s_kN_m",
+            "amplitude_gal",
+            "period_s",
+            "max_disp_mm",
+            "status",
+        ]
+        _write_csv(p, header, _spectra_rows(sp))
         files.append(p)
     cg = correlation_grid(session, owner, study_id)
     if cg:
         p = out / "correlation.csv"
-        with p.open("w", newline="") as fh:
-            w = csv.writer(fh)
-            w.writerow(
-                ["amplitude_gal", "T_eq_s", "w_s_kN_m", "r", "n_points", "n_excluded", "n_pending"]
-            )
-            for g in cg:
-                for i, T in enumerate(g.T_eq):
-                    for j, ws in enumerate(g.w_s):
-                        r = g.r[i][j]
-                        w.writerow(
-                            [
-                                g.amplitude_gal,
-                                T,
-                                ws,
-                                "" if r is None else r,
-                                g.n_points[i][j],
-                                g.n_excluded[i][j],
-                                g.n_pending[i][j],
-                            ]
-                        )
+        header = ["amplitude_gal", "T_eq_s", "w_s_kN_m", "r", "n_points", "n_excluded", "n_pending"]
+        _write_csv(p, header, _correlation_rows(cg))
         files.append(p)
     rg = ratio_grid(session, owner, study_id)
     if rg:
         p = out / "ratios.csv"
-        with p.open("w", newline="") as fh:
-            w = csv.writer(fh)
-            w.writerow(
-                [
-                    "wave",
-                    "T_eq_s",
-                    "w_s_kN_m",
-                    "ratio",
-                    "simplified_mm",
-                    "detailed_mm",
-                    "simplified_status",
-                    "detailed_status",
-                ]
-            )
-            for rgrid in rg:
-                for i, T in enumerate(rgrid.T_eq):
-                    for j, ws in enumerate(rgrid.w_s):
-                        vals = [
-                            rgrid.ratio[i][j],
-                            rgrid.simplified_mm[i][j],
-                            rgrid.detailed_mm[i][j],
-                            rgrid.simplified_status[i][j],
-                            rgrid.detailed_status[i][j],
-                        ]
-                        w.writerow([rgrid.wave, T, ws] + ["" if v is None else v for v in vals])
+        header = [
+            "wave",
+            "T_eq_s",
+            "w_s_kN_m",
+            "ratio",
+            "simplified_mm",
+            "detailed_mm",
+            "simplified_status",
+            "detailed_status",
+        ]
+        _write_csv(p, header, _ratio_rows(rg))
         files.append(p)
     return files
 
