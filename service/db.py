@@ -89,9 +89,9 @@ def session_factory(url: str | None = None) -> sessionmaker[Session]:
 
 
 @contextmanager
-def session_scope(url: str | None = None) -> Iterator[Session]:
-    """A Session on ``url``: committed when the block succeeds, rolled back when it raises."""
-    session = session_factory(url)()
+def committing(session: Session) -> Iterator[Session]:
+    """``session`` for one block: committed when the block succeeds, rolled back when it raises,
+    closed in either case."""
     try:
         yield session
         session.commit()
@@ -100,6 +100,13 @@ def session_scope(url: str | None = None) -> Iterator[Session]:
         raise
     finally:
         session.close()
+
+
+@contextmanager
+def session_scope(url: str | None = None) -> Iterator[Session]:
+    """A Session on ``url``: committed when the block succeeds, rolled back when it raises."""
+    with committing(session_factory(url)()) as session:
+        yield session
 
 
 def after_fork() -> None:

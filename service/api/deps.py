@@ -15,6 +15,7 @@ from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from sqlalchemy import Engine
 from sqlalchemy.orm import Session
 
+from service import db
 from service.api import auth
 from service.api.cache import ResultCache
 from service.settings import Settings
@@ -42,15 +43,8 @@ def get_session(request: Request) -> Iterator[Session]:
     Routes that write commit themselves before answering (the exit code of a dependency may run
     after the response is sent, and a client may use what it was told at once).
     """
-    session: Session = request.app.state.sessionmaker()
-    try:
+    with db.committing(request.app.state.sessionmaker()) as session:
         yield session
-        session.commit()
-    except BaseException:
-        session.rollback()
-        raise
-    finally:
-        session.close()
 
 
 SessionDep = Annotated[Session, Depends(get_session)]
