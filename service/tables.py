@@ -6,6 +6,7 @@ Displacements in mm, periods and T_eq in s, w_s in kN/m, amplitudes in gal.
 from __future__ import annotations
 
 from collections import defaultdict
+from collections.abc import Callable
 
 from rich.console import Console
 from rich.table import Table
@@ -20,6 +21,19 @@ _console = Console()
 
 def _fmt(v: float | None, spec: str = ".1f") -> str:
     return "–" if v is None else format(v, spec)
+
+
+def _grid_table(
+    title: str, T_eq: list[float], w_s: list[float], cell: Callable[[int, int], str]
+) -> Table:
+    """A T_eq (s) rows × w_s (kN/m) columns table whose cell (i, j) is ``cell(i, j)``."""
+    t = Table(title=title)
+    t.add_column("T_eq \\ w_s", justify="right")
+    for w in w_s:
+        t.add_column(f"{w:g}", justify="right")
+    for i, T in enumerate(T_eq):
+        t.add_row(f"{T:g}", *(cell(i, j) for j in range(len(w_s))))
+    return t
 
 
 def print_status(info: queries.StudyInfo, console: Console | None = None) -> None:
@@ -101,19 +115,15 @@ def print_correlation(grids: list[queries.CorrelationGrid], console: Console | N
     if not grids:
         c.print("no correlation: the study needs both models and the sine suite")
     for g in grids:
-        t = Table(title=f"Correlation detailed vs simplified spectra, {g.amplitude_gal:g} gal")
-        t.add_column("T_eq \\ w_s", justify="right")
-        for w in g.w_s:
-            t.add_column(f"{w:g}", justify="right")
-        for i, T in enumerate(g.T_eq):
-            cells = []
-            for j in range(len(g.w_s)):
-                cell = _fmt(g.r[i][j], ".3f")
-                if g.n_excluded[i][j] or g.n_pending[i][j]:
-                    cell += f" ({g.n_points[i][j]}pts)"
-                cells.append(cell)
-            t.add_row(f"{T:g}", *cells)
-        c.print(t)
+
+        def cell(i: int, j: int, g: queries.CorrelationGrid = g) -> str:
+            text = _fmt(g.r[i][j], ".3f")
+            if g.n_excluded[i][j] or g.n_pending[i][j]:
+                text += f" ({g.n_points[i][j]}pts)"
+            return text
+
+        title = f"Correlation detailed vs simplified spectra, {g.amplitude_gal:g} gal"
+        c.print(_grid_table(title, g.T_eq, g.w_s, cell))
 
 
 def print_ratios(grids: list[queries.RatioGrid], console: Console | None = None) -> None:
@@ -122,20 +132,15 @@ def print_ratios(grids: list[queries.RatioGrid], console: Console | None = None)
     if not grids:
         c.print("no ratios: the study needs both models and design motions or records")
     for g in grids:
-        t = Table(title=f"Displacement ratio simplified / detailed, {g.wave}")
-        t.add_column("T_eq \\ w_s", justify="right")
-        for w in g.w_s:
-            t.add_column(f"{w:g}", justify="right")
-        for i, T in enumerate(g.T_eq):
-            cells = []
-            for j in range(len(g.w_s)):
-                v = g.ratio[i][j]
-                if v is None and g.detailed_status[i][j] not in (None, *queries.USABLE):
-                    cells.append(f"({g.detailed_status[i][j]})")
-                else:
-                    cells.append(_fmt(v, ".3f"))
-            t.add_row(f"{T:g}", *cells)
-        c.print(t)
+
+        def cell(i: int, j: int, g: queries.RatioGrid = g) -> str:
+            v = g.ratio[i][j]
+            if v is None and g.detailed_status[i][j] not in (None, *queries.USABLE):
+                return f"({g.detailed_status[i][j]})"
+            return _fmt(v, ".3f")
+
+        title = f"Displacement ratio simplified / detailed, {g.wave}"
+        c.print(_grid_table(title, g.T_eq, g.w_s, cell))
 
 
 def show(
