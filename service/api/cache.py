@@ -62,6 +62,20 @@ class ResultCache:
             with self._lock:
                 self._inflight.pop(key).set()
 
+    def study_answer(
+        self,
+        session: Session,
+        owner: str,
+        study_id: int,
+        query: str,
+        params: Hashable,
+        compute: Callable[[], T],
+    ) -> T:
+        """The answer of ``query`` with ``params`` on study ``study_id``, keyed on
+        :func:`results_state` (NotFound for another owner's id) then computed or cached."""
+        key = (*results_state(session, owner, study_id), query, params)
+        return self.get_or_compute(key, compute)
+
     def clear(self) -> None:
         """Forget every entry."""
         with self._lock:

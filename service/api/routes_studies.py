@@ -20,7 +20,7 @@ from pydantic import ValidationError
 
 from service import queries
 from service.api import schemas, views
-from service.api.cache import ResultCache, results_state
+from service.api.cache import ResultCache
 from service.api.deps import (
     MAX_ID,
     CacheDep,
@@ -222,8 +222,7 @@ def correlation_answer(
         grids = queries.correlation_grid(session, owner, study_id, amplitude)
         return schemas.CorrelationAnswer(grids=[g.to_dict() for g in grids])  # type: ignore[misc]
 
-    key = (*results_state(session, owner, study_id), "correlation", amplitude)
-    return cache.get_or_compute(key, compute)
+    return cache.study_answer(session, owner, study_id, "correlation", amplitude, compute)
 
 
 def ratio_answer(
@@ -235,8 +234,7 @@ def ratio_answer(
         grids = queries.ratio_grid(session, owner, study_id, motion)
         return schemas.RatioAnswer(grids=[g.to_dict() for g in grids])  # type: ignore[misc]
 
-    key = (*results_state(session, owner, study_id), "ratios", motion)
-    return cache.get_or_compute(key, compute)
+    return cache.study_answer(session, owner, study_id, "ratios", motion, compute)
 
 
 def warm_job(factory: Any, cache: ResultCache) -> Any:
