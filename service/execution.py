@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import threading
 from collections.abc import Callable
-from typing import Any
+from typing import Any, TypeVar
 
 from sqlalchemy import delete, insert, select
 from sqlalchemy.orm import Session
@@ -24,6 +24,8 @@ from service import expansion
 from service.models import Case, MotionRow, ResultRow, Study, utcnow
 from service.settings import get_settings, railquake_version
 from service.study_schema import StudyDefinition
+
+Owned = TypeVar("Owned", Study, MotionRow)
 
 
 class NotFound(LookupError):
@@ -229,12 +231,18 @@ def start_local_background(
     return t
 
 
+def get_owned(session: Session, model: type[Owned], row_id: int, owner: str, what: str) -> Owned:
+    """The ``model`` row ``row_id`` of ``owner``, or :class:`NotFound` ("<what> <id>: not found")
+    when it does not exist or belongs to another owner (the two answer alike)."""
+    row = session.get(model, row_id)
+    if row is None or row.owner != owner:
+        raise NotFound(f"{what} {row_id}: not found")
+    return row
+
+
 def get_owned_study(session: Session, owner: str, study_id: int) -> Study:
     """The study ``study_id`` of ``owner``, or :class:`NotFound`."""
-    study = session.get(Study, study_id)
-    if study is None or study.owner != owner:
-        raise NotFound(f"study {study_id}: not found")
-    return study
+    return get_owned(session, Study, study_id, owner, "study")
 
 
 def cancel_study(session: Session, owner: str, study_id: int) -> Study:

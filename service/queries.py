@@ -30,7 +30,7 @@ import numpy as np
 from sqlalchemy import ColumnElement, Row, func, select
 from sqlalchemy.orm import Session
 
-from service.execution import NotFound, get_owned_study
+from service.execution import NotFound, get_owned, get_owned_study
 from service.models import Case, MotionRow, ResultRow, Study
 from worker.batch import full_summary
 
@@ -766,10 +766,7 @@ def store_motion(
 
 def get_motion(session: Session, owner: str, motion_id: int) -> MotionRow:
     """The stored motion ``motion_id`` of ``owner``, or :class:`NotFound`."""
-    row = session.get(MotionRow, motion_id)
-    if row is None or row.owner != owner:
-        raise NotFound(f"motion {motion_id}: not found")
-    return row
+    return get_owned(session, MotionRow, motion_id, owner, "motion")
 
 
 def list_motions(
