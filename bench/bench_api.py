@@ -40,7 +40,7 @@ def fill(url: str, owner: str) -> tuple[int, int]:
     """Store the Table 1 study with generated results; return (study id, results stored)."""
     from sqlalchemy import insert, select
 
-    from service import db, expansion
+    from service import db, execution, expansion
     from service.models import Case, ResultRow, Study
     from service.settings import railquake_version
     from service.study_schema import load_definition
@@ -65,23 +65,7 @@ def fill(url: str, owner: str) -> tuple[int, int]:
         s.add(study)
         s.flush()
         sid = study.id
-        rows = [
-            {
-                "study_id": sid,
-                "idx": i,
-                "batch": 0,
-                "model": c.model,
-                "T_eq": c.T_eq,
-                "w_s": c.w_s,
-                "wave": c.wave,
-                "amplitude_gal": c.amplitude_gal,
-                "period_s": c.period_s,
-                "status": "done",
-            }
-            for i, c in enumerate(coords)
-        ]
-        for k in range(0, len(rows), 5000):
-            s.execute(insert(Case), rows[k : k + 5000])
+        execution.insert_cases(s, sid, coords, [0] * len(coords), "done")
         ids = list(s.execute(select(Case.id, Case.idx).where(Case.study_id == sid)))
         id_of = {idx: cid for cid, idx in ids}
         results = []

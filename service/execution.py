@@ -14,7 +14,7 @@
 from __future__ import annotations
 
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any, TypeVar
 
 from sqlalchemy import delete, insert, select
@@ -113,9 +113,23 @@ def create_study(
     )
     session.add(study)
     session.flush()
+    insert_cases(session, study.id, coords, batches, "pending")
+    session.commit()
+    return study
+
+
+def insert_cases(
+    session: Session,
+    study_id: int,
+    coords: Sequence[expansion.CaseCoords],
+    batches: Sequence[int],
+    status: str,
+) -> None:
+    """Insert the cases of study ``study_id``: ``coords[i]`` as case ``idx`` i in batch
+    ``batches[i]``, all with ``status``, in chunks of 5000 rows (the caller commits)."""
     rows = [
         {
-            "study_id": study.id,
+            "study_id": study_id,
             "idx": i,
             "batch": b,
             "model": c.model,
@@ -124,15 +138,13 @@ def create_study(
             "wave": c.wave,
             "amplitude_gal": c.amplitude_gal,
             "period_s": c.period_s,
-            "status": "pending",
+            "status": status,
         }
         for i, (c, b) in enumerate(zip(coords, batches, strict=True))
     ]
     chunk = 5000
     for k in range(0, len(rows), chunk):
         session.execute(insert(Case), rows[k : k + chunk])
-    session.commit()
-    return study
 
 
 def pending_batches(session: Session, study_id: int) -> list[int]:
