@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from collections import defaultdict
 from pathlib import Path
+from typing import Any
 
 from sqlalchemy.orm import Session
 
@@ -26,6 +27,13 @@ def _plt():  # type: ignore[no-untyped-def]
     import matplotlib.pyplot as plt
 
     return plt
+
+
+def _save(fig: Any, path: Path) -> Path:
+    """Write ``fig`` to the PNG ``path`` at the report's 110 dpi, close it; return ``path``."""
+    fig.savefig(path, dpi=110)
+    _plt().close(fig)
+    return path
 
 
 def _spectra_figures(session: Session, owner: str, study_id: int, out: Path) -> list[Path]:
@@ -72,10 +80,7 @@ def _spectra_figures(session: Session, owner: str, study_id: int, out: Path) -> 
             f"Displacement response spectra, sine {amp:g} gal (× run stopped early)", fontsize=10
         )
         fig.tight_layout()
-        p = out / f"spectra_{amp:g}gal.png"
-        fig.savefig(p, dpi=110)
-        plt.close(fig)
-        files.append(p)
+        files.append(_save(fig, out / f"spectra_{amp:g}gal.png"))
     return files
 
 
@@ -106,10 +111,7 @@ def _correlation_figure(session: Session, owner: str, study_id: int, out: Path) 
     if im is not None:
         fig.colorbar(im, ax=axes[0].tolist(), shrink=0.8, label="correlation coefficient")
     fig.suptitle("Correlation of detailed and simplified spectra (* = some periods left out)")
-    p = out / "correlation.png"
-    fig.savefig(p, dpi=110)
-    plt.close(fig)
-    return [p]
+    return [_save(fig, out / "correlation.png")]
 
 
 def _ratio_figures(session: Session, owner: str, study_id: int, out: Path) -> list[Path]:
@@ -145,10 +147,7 @@ def _ratio_figures(session: Session, owner: str, study_id: int, out: Path) -> li
             axes.flat[0].legend(fontsize=7)
         fig.suptitle(f"Displacement ratio simplified / detailed, {level}", fontsize=10)
         fig.tight_layout()
-        p = out / f"ratios_{level}.png"
-        fig.savefig(p, dpi=110)
-        plt.close(fig)
-        files.append(p)
+        files.append(_save(fig, out / f"ratios_{level}.png"))
     return files
 
 
