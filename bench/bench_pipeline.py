@@ -9,7 +9,10 @@ The study is the sine part of the paper's Table 1 with the simplified model only
   started and warmed beforehand, as on a cluster);
 - the share of wall time not spent in the solver: 1 - (sum of the per-case solver time stored
   with each result, ``results.compute_s``: motion construction + solver run) / (wall × processes);
-- the 2-versus-1 scaling of the local executor (wall with 1 process / wall with 2).
+- the 2-versus-1 scaling of the local executor (wall with 1 process / wall with 2), beside the
+  machine's own bound: the throughput of the bare solver (no pipeline) in 2 independent
+  processes against 1 (on a 2-vCPU machine whose vCPUs share a core or memory bandwidth this is
+  below 2, and no pipeline can scale better).
 
 Usage: ``.venv/bin/python bench/bench_pipeline.py [--no-celery | --only-celery]
 [--amplitudes 200]`` (``--amplitudes`` runs a smaller study, 4,320 cases per amplitude, on a
@@ -226,6 +229,32 @@ def _line(label: str, m: dict[str, float]) -> str:
     )
 
 
+def _solver_loop(repeats: int) -> float:
+    """Wall time (s) of ``repeats`` passes of the bare solver over 80 sines (no pipeline)."""
+    import solver
+
+    motions = solver.sine_suite(amplitudes_gal=(200.0,))
+    structure = solver.Structure(1.0, 100.0)
+    t0 = time.perf_counter()
+    for _ in range(repeats):
+        for m in motions:
+            solver.run_simplified(structure, m)
+    return time.perf_counter() - t0
+
+
+def solver_only_scaling(repeats: int = 40) -> float:
+    """Throughput of the bare solver in 2 concurrent processes over 1 (the machine's bound)."""
+    import multiprocessing
+
+    _solver_loop(1)  # compiled/loaded before forking
+    ctx = multiprocessing.get_context("fork")
+    with ctx.Pool(1) as pool:
+        one = pool.apply(_solver_loop, (repeats,))
+    with ctx.Pool(2) as pool:
+        walls = pool.map(_solver_loop, [repeats, repeats])
+    return 2.0 * one / max(walls)
+
+
 def main() -> None:
     """Run the benchmark and print its figures."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -260,6 +289,10 @@ def main() -> None:
             two = run_local(2, tmp)
             print(_line("local, 2 processes", two), flush=True)
             print(f"local scaling 2 vs 1 processes: {one['wall_s'] / two['wall_s']:.2f}x")
+            print(
+                f"bare solver, 2 independent processes vs 1: {solver_only_scaling():.2f}x "
+                "(the machine's bound on any 2-process scaling)"
+            )
         if not args.no_celery:
             cel = run_celery(2, tmp)
             print(_line("celery, 2 worker processes", cel), flush=True)
