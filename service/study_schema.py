@@ -42,6 +42,7 @@ MAX_PERIODS = 1000
 MAX_AMPLITUDES = 50
 MAX_RECORDS = 1000
 MAX_OVERRIDES = 100
+MAX_ID = 2_147_483_647  # database ids are 32-bit integers: no stored row has a larger id
 MAX_MOTION_SAMPLES = 1_000_000  # solver.motion.MAX_SAMPLES: samples of one sine input
 MAX_CASE_STEPS = 20_000_000  # solver steps of one case (duration / dt)
 
@@ -176,7 +177,7 @@ class RecordSuite(_Strict):
     """Stored motions (imported records) by id, run as recorded."""
 
     motion_ids: Annotated[
-        list[Annotated[int, Field(ge=1)]], Field(min_length=1, max_length=MAX_RECORDS)
+        list[Annotated[int, Field(ge=1, le=MAX_ID)]], Field(min_length=1, max_length=MAX_RECORDS)
     ]
 
     @field_validator("motion_ids")

@@ -168,3 +168,21 @@ def test_physical_bounds_reject_degenerate_values() -> None:
     long = {**base, "suites": {"sine": {"periods": [0.05], "free_vibration_s": 600}}}
     with pytest.raises(DefinitionError, match="samples"):
         parse_definition(long)
+
+
+def test_record_ids_beyond_32_bits_are_refused() -> None:
+    """No stored motion can have an id above the 32-bit database range (schemathesis found a
+    500 on PostgreSQL before the bound moved into the schema)."""
+    import pytest
+
+    from service.study_schema import MAX_ID, DefinitionError, parse_definition
+
+    data = {
+        "name": "x",
+        "structure": {"T_eq": [0.5], "w_s": [18]},
+        "suites": {"records": {"motion_ids": [1, MAX_ID + 1]}},
+    }
+    with pytest.raises(DefinitionError, match=r"suites\.records\.motion_ids\[1\]"):
+        parse_definition(data)
+    data["suites"]["records"]["motion_ids"] = [MAX_ID]
+    assert parse_definition(data).suites.records.motion_ids == [MAX_ID]

@@ -19,6 +19,7 @@ from service import db
 from service.api import auth
 from service.api.cache import ResultCache
 from service.settings import Settings
+from service.study_schema import MAX_ID
 
 bearer_scheme = HTTPBearer(
     auto_error=False,
@@ -89,8 +90,7 @@ def current_owner(
 CurrentOwner = Annotated[str, Depends(current_owner)]
 
 
-#: database ids are 32-bit integers (PostgreSQL ``integer``); larger ones cannot exist
-MAX_ID = 2_147_483_647
+#: path ids are bounded like every id of a study definition (database ids are 32-bit)
 StudyId = Annotated[int, Path(ge=1, le=MAX_ID, description="a study id")]
 CaseId = Annotated[int, Path(ge=1, le=MAX_ID, description="a case id of the study")]
 MotionId = Annotated[int, Path(ge=1, le=MAX_ID, description="a stored motion id")]

@@ -22,7 +22,6 @@ from service import queries
 from service.api import schemas, views
 from service.api.cache import ResultCache
 from service.api.deps import (
-    MAX_ID,
     CacheDep,
     CaseId,
     CurrentOwner,
@@ -42,20 +41,6 @@ ERRORS_404: dict[int | str, dict[str, Any]] = {
 def _submit(session: Any, owner: str, settings: Any, defn: StudyDefinition) -> Any:
     from service import execution, expansion
 
-    records = defn.suites.records
-    if records is not None:
-        for i, mid in enumerate(records.motion_ids):
-            if mid > MAX_ID:  # no stored motion can have it (and the database column is 32-bit)
-                raise HTTPException(
-                    status.HTTP_422_UNPROCESSABLE_CONTENT,
-                    detail=[
-                        {
-                            "loc": ["body", "suites", "records", "motion_ids", i],
-                            "msg": f"no stored motion with id {mid}",
-                            "type": "value_error",
-                        }
-                    ],
-                )
     try:
         study = execution.submit_study(session, owner, defn, broker_url=settings.broker_url)
     except expansion.StudyTooLarge as exc:
