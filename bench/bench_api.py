@@ -65,7 +65,7 @@ def fill(url: str, owner: str) -> tuple[int, int]:
         s.add(study)
         s.flush()
         sid = study.id
-        execution.insert_cases(s, sid, coords, [0] * len(coords), "done")
+        execution.insert_cases(s, sid, coords, [0] * len(coords))
         ids = list(s.execute(select(Case.id, Case.idx).where(Case.study_id == sid)))
         id_of = {idx: cid for cid, idx in ids}
         results = []

@@ -113,7 +113,7 @@ def create_study(
     )
     session.add(study)
     session.flush()
-    insert_cases(session, study.id, coords, batches, "pending")
+    insert_cases(session, study.id, coords, batches)
     session.commit()
     return study
 
@@ -123,10 +123,9 @@ def insert_cases(
     study_id: int,
     coords: Sequence[expansion.CaseCoords],
     batches: Sequence[int],
-    status: str,
 ) -> None:
     """Insert the cases of study ``study_id``: ``coords[i]`` as case ``idx`` i in batch
-    ``batches[i]``, all with ``status``, in chunks of 5000 rows (the caller commits)."""
+    ``batches[i]``, in chunks of 5000 rows (the caller commits)."""
     rows = [
         {
             "study_id": study_id,
@@ -138,7 +137,6 @@ def insert_cases(
             "wave": c.wave,
             "amplitude_gal": c.amplitude_gal,
             "period_s": c.period_s,
-            "status": status,
         }
         for i, (c, b) in enumerate(zip(coords, batches, strict=True))
     ]

@@ -33,7 +33,8 @@ from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 
 #: study statuses: queued (stored, waiting for workers), running, done, cancelled, failed
 STUDY_STATUSES = ("queued", "running", "done", "cancelled", "failed")
-#: case statuses (the outcome of a computed case is in its result)
+#: case statuses: pending (no result yet) or done (it has a result, which holds its outcome);
+#: derived from the results table, not stored
 CASE_STATUSES = ("pending", "done")
 #: result statuses (the solver's): ok, wheel_unloaded, derailed, diverged
 RESULT_STATUSES = ("ok", "wheel_unloaded", "derailed", "diverged")
@@ -107,7 +108,6 @@ class Case(Base):
     wave: Mapped[str] = mapped_column(String(80))
     amplitude_gal: Mapped[float] = mapped_column(Double, default=0.0)
     period_s: Mapped[float] = mapped_column(Double, default=0.0)
-    status: Mapped[str] = mapped_column(String(16), default="pending")
 
 
 class ResultRow(Base):

@@ -487,7 +487,7 @@ def _case_info(c: Case, r: ResultRow | None, with_summary: bool = False) -> Case
         c.wave,
         c.amplitude_gal,
         c.period_s,
-        c.status,
+        "pending" if r is None else "done",
         res,
         full_summary(r) if (with_summary and r is not None) else None,
     )

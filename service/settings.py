@@ -44,13 +44,15 @@ class Settings(BaseSettings):
     batch_min_seconds: float = Field(default=0.6, gt=0)
     #: upper bound on cases in one batch
     batch_max_cases: int = Field(default=5000, ge=1)
-    #: cost model: seconds per solver step, simplified model (measured: ~0.05 us on average
+    #: cost model: seconds per solver step, simplified model (measured: ~0.04 us on average
     #: over the paper's sine suite, most of it elastic; ~0.2 us strongly nonlinear)
-    cost_per_step_simplified: float = Field(default=5e-8, gt=0)
+    cost_per_step_simplified: float = Field(default=4e-8, gt=0)
     #: cost model: seconds per solver step, detailed model (measured ~7.3 us on this machine)
     cost_per_step_detailed: float = Field(default=7.5e-6, gt=0)
-    #: cost model: fixed seconds per case (motion construction, bookkeeping)
-    cost_per_case: float = Field(default=3e-5, ge=0)
+    #: cost model: fixed seconds per case: the solver's set-up (~6 us) and storing the result
+    #: (~20 us on SQLite, ~40 us on PostgreSQL), so that batches of many short cases and of few
+    #: long ones take the same wall time
+    cost_per_case: float = Field(default=4e-5, ge=0)
     #: apply pending migrations automatically when a database is first used
     auto_upgrade: bool = True
     #: record a fingerprint of the solver's sources in the version (see railquake_version)

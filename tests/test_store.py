@@ -35,6 +35,39 @@ def test_migration_creates_schema_and_is_idempotent(db_url):
     assert db.upgrade(db_url) == db.head_revision()  # a second upgrade is a no-op
 
 
+def test_migration_0003_round_trip_keeps_case_states(db_url):
+    """0003 drops cases.status (derived from the results); its downgrade rebuilds the column
+    from the results, and upgrading again drops it: no data is lost either way."""
+    from alembic import command
+    from sqlalchemy import text
+
+    with db.session_factory(db_url)() as s:
+        study = execution.create_study(s, "mig", small())
+        sid, n = study.id, study.n_cases
+    wb.run_batch(sid, 0, db_url)  # some cases have a result (batch 0), maybe all
+    with db.session_factory(db_url)() as s:
+        n_done = s.scalar(select(func.count()).where(ResultRow.study_id == sid))
+    db.dispose_engines()
+    engine = db._make_engine(db_url)
+    try:
+        cfg = db._alembic_config(db_url)
+        with engine.begin() as conn:
+            cfg.attributes["connection"] = conn
+            command.downgrade(cfg, "0002")
+        with engine.connect() as conn:
+            states = dict(
+                conn.execute(
+                    text("SELECT status, count(*) FROM cases WHERE study_id = :s GROUP BY status"),
+                    {"s": sid},
+                ).all()
+            )
+        assert states.get("done", 0) == n_done and states.get("pending", 0) == n - n_done
+        assert db.upgrade(db_url, engine=engine) == db.head_revision()
+        assert "status" not in {c["name"] for c in inspect(engine).get_columns("cases")}
+    finally:
+        engine.dispose()
+
+
 def test_auto_upgrade_on_first_use(rq_env, tmp_path):
     url = f"sqlite:///{tmp_path / 'fresh' / 'x.db'}"
     engine = db.get_engine(url)
@@ -65,9 +98,8 @@ def test_batch_upsert_is_idempotent(db_url):
     with db.session_factory(db_url)() as s:
         first = {r.case_id: r.max_disp_m for r in s.scalars(select(ResultRow))}
         assert s.get(Study, sid).status == "done"
-        assert (
-            s.scalar(select(func.count()).where(Case.study_id == sid, Case.status == "done")) == n
-        )
+        done = select(func.count()).select_from(Case).join(ResultRow, ResultRow.case_id == Case.id)
+        assert s.scalar(done.where(Case.study_id == sid)) == n  # every case has its result
         # a redelivered batch computes nothing, and a forced rewrite changes nothing
         again = wb.run_batch(sid, 0, db_url)
         assert again.skipped == "done" and again.n_computed == 0

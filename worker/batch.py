@@ -443,12 +443,50 @@ def _insert_sql(dialect_name: str) -> str:
     )
 
 
+#: the session-local staging table of :func:`_copy_insert` (PostgreSQL), emptied at each commit
+_STAGE = "railquake_results_stage"
+_STAGE_DDL = (
+    f"CREATE TEMPORARY TABLE IF NOT EXISTS {_STAGE} "
+    "(LIKE results INCLUDING DEFAULTS) ON COMMIT DELETE ROWS"
+)
+
+
 def _insert_values(session: Session, params: list[tuple[Any, ...]]) -> int:
     """Run the driver-level insert of prepared tuples (summary as JSON text, timestamp in the
-    driver's form); return the rows really inserted (both drivers sum executemany's rowcount)."""
+    driver's form); return the rows really inserted.
+
+    SQLite: executemany of ``INSERT ... ON CONFLICT (case_id) DO NOTHING`` (the driver sums the
+    rowcount). PostgreSQL: :func:`_copy_insert`, which is 2-4x faster than psycopg's executemany
+    (one statement for the batch instead of one per row; bench/bench_pipeline.py).
+    """
     conn = session.connection()
+    if conn.dialect.name == "postgresql":
+        return _copy_insert(conn, params)
     res = conn.exec_driver_sql(_insert_sql(conn.dialect.name), params)
     return int(res.rowcount)
+
+
+def _copy_insert(conn: Any, params: list[tuple[Any, ...]]) -> int:
+    """PostgreSQL (psycopg 3): ``COPY`` the tuples into a temporary staging table, then one
+    ``INSERT ... SELECT ... ON CONFLICT (case_id) DO NOTHING`` (idempotent as the plain
+    insert); the staging table empties itself when the transaction commits or rolls back."""
+    cols = ", ".join(RESULT_COLUMNS)
+    cur = conn.connection.dbapi_connection.cursor()
+    try:
+        cur.execute(_STAGE_DDL)
+        with cur.copy(f"COPY {_STAGE} ({cols}) FROM STDIN") as copy:
+            write = copy.write_row
+            for p in params:
+                write(p)
+        cur.execute(
+            f"INSERT INTO results ({cols}) SELECT {cols} FROM {_STAGE} "
+            "ON CONFLICT (case_id) DO NOTHING"
+        )
+        # a second call in the same transaction finds the first one's rows staged too: they
+        # conflict and are skipped, so the count is still of the rows this call inserted
+        return int(cur.rowcount)
+    finally:
+        cur.close()
 
 
 def _stamp(dialect: Any, t: Any) -> Any:
@@ -635,12 +673,6 @@ def run_batch(
     if out:
         with factory() as s, s.begin():
             report.n_written = _insert_values(s, out) if fast else upsert_results(s, out)
-            # every case of the batch has a result now (stored earlier or just now)
-            s.execute(
-                update(Case)
-                .where(Case.study_id == study_id, Case.batch == batch, Case.status == "pending")
-                .values(status="done")
-            )
     # counted after our commit: the last batch to commit sees every result
     with factory() as s, s.begin():
         n_done = s.scalar(select(func.count()).where(ResultRow.study_id == study_id)) or 0
