@@ -119,6 +119,25 @@ class _FakeResult:
         return {"max_disp_m": self.d, "status": "ok", "unloaded_time_s": float("nan")}
 
 
+def test_upsert_with_conflicts_stores_only_the_missing_rows(db_url):
+    """A batch whose rows are partly stored already (the same batch running twice at once):
+    on PostgreSQL the COPY fails on the conflict and the staging path stores the rest; twice in
+    one transaction, so the staging table is reused."""
+    with db.session_factory(db_url)() as s:
+        study = execution.create_study(s, "u5", small())
+        sid = study.id
+        ids = list(s.scalars(select(Case.id).where(Case.study_id == sid).order_by(Case.idx)))
+        row = lambda i, d: wb.result_row(i, sid, _FakeResult(d), 0.0)  # noqa: E731
+        assert wb.upsert_results(s, [row(i, 1.0) for i in ids[:2]]) == 2  # the plain COPY
+        s.commit()
+        assert wb.upsert_results(s, [row(i, 2.0) for i in ids[1:4]]) == 2  # 1 conflict
+        assert wb.upsert_results(s, [row(i, 3.0) for i in ids[3:6]]) == 2  # again, same txn
+        s.commit()
+        q = select(ResultRow.case_id, ResultRow.max_disp_m).where(ResultRow.study_id == sid)
+        stored = dict(s.execute(q).all())
+    assert stored == {ids[0]: 1.0, ids[1]: 1.0, ids[2]: 2.0, ids[3]: 2.0, ids[4]: 3.0, ids[5]: 3.0}
+
+
 def test_rerun_of_partial_batch_fills_only_missing(db_url):
     with db.session_factory(db_url)() as s:
         study = execution.create_study(s, "u3", small())

@@ -456,23 +456,38 @@ def _insert_values(session: Session, params: list[tuple[Any, ...]]) -> int:
     driver's form); return the rows really inserted.
 
     SQLite: executemany of ``INSERT ... ON CONFLICT (case_id) DO NOTHING`` (the driver sums the
-    rowcount). PostgreSQL: :func:`_copy_insert`, which is 2-4x faster than psycopg's executemany
-    (one statement for the batch instead of one per row; bench/bench_pipeline.py).
+    rowcount). PostgreSQL: :func:`_copy_insert` (``COPY``), which costs about a third of
+    psycopg's executemany per row (one statement for the batch instead of one per row).
     """
     conn = session.connection()
     if conn.dialect.name == "postgresql":
-        return _copy_insert(conn, params)
+        return _copy_insert(session, params)
     res = conn.exec_driver_sql(_insert_sql(conn.dialect.name), params)
     return int(res.rowcount)
 
 
-def _copy_insert(conn: Any, params: list[tuple[Any, ...]]) -> int:
-    """PostgreSQL (psycopg 3): ``COPY`` the tuples into a temporary staging table, then one
-    ``INSERT ... SELECT ... ON CONFLICT (case_id) DO NOTHING`` (idempotent as the plain
-    insert); the staging table empties itself when the transaction commits or rolls back."""
+def _copy_insert(session: Session, params: list[tuple[Any, ...]]) -> int:
+    """PostgreSQL (psycopg 3): ``COPY`` the tuples into ``results`` inside a savepoint. A case
+    that already has a result (the same batch running twice at once: a redelivery) makes the
+    ``COPY`` fail with a unique violation; the savepoint is then rolled back and the tuples go
+    through a temporary staging table and one ``INSERT ... SELECT ... ON CONFLICT (case_id) DO
+    NOTHING``, which stores only the missing ones (idempotent as the plain insert)."""
+    from psycopg import errors
+
     cols = ", ".join(RESULT_COLUMNS)
-    cur = conn.connection.dbapi_connection.cursor()
-    try:
+    dbapi: Any = session.connection().connection.driver_connection  # the psycopg Connection
+    with dbapi.cursor() as cur:
+        cur.execute("SAVEPOINT railquake_copy")
+        try:
+            with cur.copy(f"COPY results ({cols}) FROM STDIN") as copy:
+                write = copy.write_row
+                for p in params:
+                    write(p)
+        except errors.UniqueViolation:
+            cur.execute("ROLLBACK TO SAVEPOINT railquake_copy")
+        else:
+            cur.execute("RELEASE SAVEPOINT railquake_copy")
+            return len(params)
         cur.execute(_STAGE_DDL)
         with cur.copy(f"COPY {_STAGE} ({cols}) FROM STDIN") as copy:
             write = copy.write_row
@@ -482,11 +497,9 @@ def _copy_insert(conn: Any, params: list[tuple[Any, ...]]) -> int:
             f"INSERT INTO results ({cols}) SELECT {cols} FROM {_STAGE} "
             "ON CONFLICT (case_id) DO NOTHING"
         )
-        # a second call in the same transaction finds the first one's rows staged too: they
-        # conflict and are skipped, so the count is still of the rows this call inserted
-        return int(cur.rowcount)
-    finally:
-        cur.close()
+        n = int(cur.rowcount)
+        cur.execute(f"TRUNCATE {_STAGE}")  # the next call in this transaction starts empty
+        return n
 
 
 def _stamp(dialect: Any, t: Any) -> Any:
