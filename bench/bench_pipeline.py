@@ -1,24 +1,34 @@
 """Pipeline benchmark: a fixed study of simplified cases through the local executor (1 and 2
 processes, SQLite) and through Celery (2 worker processes, Redis, PostgreSQL).
 
-The study is the sine part of the paper's Table 1 with the simplified model only: 6 T_eq × 9 w_s
-× 80 periods × 3 amplitudes = 12,960 cases. For each run it prints
+The study is the sine suite of the paper's Table 1 (80 periods 0.2-8 s × 50, 200, 1000 gal)
+with the simplified model on a structure grid of 26 T_eq (0.5-3.0 s every 0.1 s) × the paper's
+9 w_s: 56,160 cases, about 14 s of solver on one core. Its cases are the paper's own, the
+cheapest a study has (0.2 ms each on average), so the per-case pipeline work weighs the most;
+the grid is finer than the paper's 6 T_eq so that the run is long enough (7 s with 2 processes)
+for the last round of batches to be a small part of it, as in a real study (the paper's Table 1
+runs for 14 min). ``--grid paper`` runs the paper's 6 × 9 grid (12,960 cases, 1.6 s with 2
+processes: there the tail of the last round, a fixed ~0.1-0.2 s on this shared machine, is 5-10 %
+of the wall). For each run it prints
 
 - cases per second (cases / wall time from the start of the run to the study being done;
   for the local executor this includes starting the process pool, for Celery the workers are
-  started and warmed beforehand, as on a cluster);
+  started and warmed beforehand, as on a cluster, and the end is the study's ``finished_at``,
+  stamped by the last batch);
 - the share of wall time not spent in the solver: 1 - (sum of the per-case solver time stored
   with each result, ``results.compute_s``: motion construction + solver run) / (wall × processes);
+  and the same on CPU time (all CPU of the processes that run the study, parent included; for
+  Celery the PostgreSQL and Redis servers' CPU is printed beside it);
 - the 2-versus-1 scaling of the local executor (wall with 1 process / wall with 2), beside the
   machine's own bound: the throughput of the bare solver (no pipeline) in 2 independent
   processes against 1 (on a 2-vCPU machine whose vCPUs share a core or memory bandwidth this is
   below 2, and no pipeline can scale better).
 
-Usage: ``.venv/bin/python bench/bench_pipeline.py [--no-celery | --only-celery]
-[--amplitudes 200]`` (``--amplitudes`` runs a smaller study, 4,320 cases per amplitude, on a
-busy machine). The CPU-time share (all CPU of the processes that run the study, parent
-included) is the figure to compare on a shared machine; the wall-time share also measures the
-other jobs.
+Each kind of run is repeated (``--repeats``, default 3; the local ones interleaved) and the
+medians are printed last. Usage: ``.venv/bin/python bench/bench_pipeline.py [--no-celery |
+--only-celery] [--grid fine|paper] [--amplitudes 200] [--repeats 3]`` (``--amplitudes`` runs a
+smaller study, a third per amplitude left out). The wall-time shares measure the other jobs of a
+shared machine too; the CPU-time shares are the figures to compare across runs.
 Needs Redis at RAILQUAKE_BENCH_REDIS_URL (default redis://127.0.0.1:6379/14) and PostgreSQL at
 RAILQUAKE_BENCH_PG_URL (default postgresql+psycopg://postgres@127.0.0.1:5432/postgres) for the
 Celery run; it creates and drops its own database and queue.
@@ -34,17 +44,26 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
+from statistics import median
 from typing import Any
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+#: the structure grids of ``--grid``: T_eq (s) and w_s (kN/m)
+GRIDS: dict[str, dict[str, list[float]]] = {
+    "fine": {"T_eq": [round(0.5 + 0.1 * i, 1) for i in range(26)],
+             "w_s": [18, 35, 50, 100, 150, 200, 250, 300, 350]},
+    "paper": {"T_eq": [0.5, 1.0, 1.5, 2.0, 2.5, 3.0],
+              "w_s": [18, 35, 50, 100, 150, 200, 250, 300, 350]},
+}  # fmt: skip
 STUDY: dict[str, Any] = {
     "name": "bench-table1-sine-simplified",
     "models": ["simplified"],
-    "structure": {"T_eq": [0.5, 1.0, 1.5, 2.0, 2.5, 3.0],
-                  "w_s": [18, 35, 50, 100, 150, 200, 250, 300, 350]},
+    "structure": dict(GRIDS["fine"]),
     "suites": {"sine": {"periods": {"start": 0.2, "stop": 8.0, "count": 80},
                         "amplitudes_gal": [50, 200, 1000]}},
 }  # fmt: skip
@@ -125,12 +144,12 @@ def _measure(url: str, sid: int, wall: float, procs: int, cpu: float) -> dict[st
     }
 
 
-def run_local(workers: int, tmp: Path) -> dict[str, float]:
+def run_local(workers: int, tmp: Path, rep: int = 0) -> dict[str, float]:
     """The study through the local executor with ``workers`` processes on a fresh SQLite."""
     from service import db, execution
     from service.study_schema import parse_definition
 
-    url = f"sqlite:///{tmp / f'local{workers}.db'}"
+    url = f"sqlite:///{tmp / f'local{workers}-{rep}.db'}"
     with db.session_factory(url)() as s:
         study = execution.create_study(s, "bench", parse_definition(STUDY), workers_hint=workers)
         sid = study.id
@@ -157,8 +176,10 @@ def _wait_done(url: str, sid: int, timeout: float) -> None:
         time.sleep(0.05)
 
 
-def run_celery(workers: int, tmp: Path) -> dict[str, float]:
-    """The study through Celery: ``workers`` worker processes (one ``railquake worker -c N``)."""
+@contextmanager
+def celery_worker(workers: int, tmp: Path) -> Iterator[tuple[str, str, int]]:
+    """A fresh PostgreSQL database and one ``railquake worker -c workers`` on a fresh Redis
+    queue, warmed up; yields (database URL, broker URL, worker pid); drops both afterwards."""
     from sqlalchemy import create_engine, text
     from sqlalchemy.engine import make_url
 
@@ -190,22 +211,20 @@ def run_celery(workers: int, tmp: Path) -> dict[str, float]:
         cwd=REPO, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
     )  # fmt: skip
     try:
-        # warm-up: both pool processes load the solver kernels before the timed study
+        # warm-up, as on a long-running cluster: every pool process runs a batch before the
+        # timed study (its database connection, compiled statements and lazy imports; the
+        # kernels are loaded before the pool forks), one small study per process sent at once
+        # (a busy process takes no second task)
+        warm_ids = []
         with db.session_factory(url)() as s:
-            warm = execution.create_study(s, "bench", parse_definition(WARM))
-            execution.dispatch_celery(s, warm, broker)
-        _wait_done(url, warm.id, 120)
-        with db.session_factory(url)() as s:
-            study = execution.create_study(
-                s, "bench", parse_definition(STUDY), workers_hint=workers
-            )
-            sid = study.id
-        t0, c0 = time.perf_counter(), _proc_tree_cpu(proc.pid)
-        with db.session_factory(url)() as s:
-            execution.dispatch_celery(s, s.get(Study, sid), broker)
-        _wait_done(url, sid, 1800)
-        wall, cpu = time.perf_counter() - t0, _proc_tree_cpu(proc.pid) - c0
-        return _measure(url, sid, wall, workers, cpu)
+            for _ in range(workers):
+                warm = execution.create_study(s, "bench", parse_definition(WARM))
+                warm_ids.append(warm.id)
+            for wid in warm_ids:
+                execution.dispatch_celery(s, s.get(Study, wid), broker)
+        for wid in warm_ids:
+            _wait_done(url, wid, 120)
+        yield url, broker, proc.pid
     finally:
         os.killpg(proc.pid, signal.SIGTERM)
         try:
@@ -216,6 +235,43 @@ def run_celery(workers: int, tmp: Path) -> dict[str, float]:
         with admin.connect() as c:
             c.execute(text(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)'))
         admin.dispose()
+
+
+def run_celery(url: str, broker: str, pid: int, workers: int) -> dict[str, float]:
+    """The study through the warmed Celery worker ``pid`` (``workers`` pool processes)."""
+    from service import db, execution
+    from service.models import Study
+    from service.study_schema import parse_definition
+
+    with db.session_factory(url)() as s:
+        study = execution.create_study(s, "bench", parse_definition(STUDY), workers_hint=workers)
+        sid = study.id
+    t0, c0, srv0 = time.time(), _proc_tree_cpu(pid), _server_cpu()
+    with db.session_factory(url)() as s:
+        execution.dispatch_celery(s, s.get(Study, sid), broker)
+    _wait_done(url, sid, 1800)
+    cpu, srv = _proc_tree_cpu(pid) - c0, _server_cpu() - srv0
+    with db.session_factory(url)() as s:
+        finished = s.get(Study, sid).finished_at  # stamped by the last batch (no polling lag)
+    m = _measure(url, sid, finished.timestamp() - t0, workers, cpu)
+    m["server_cpu_s"] = srv
+    return m
+
+
+def _server_cpu(names: tuple[str, ...] = ("postgres", "redis-server")) -> float:
+    """CPU time (s) of every process of this machine named in ``names`` (the database and
+    broker servers, which share the cores with the workers here), from /proc (Linux)."""
+    tick = os.sysconf("SC_CLK_TCK")
+    total = 0.0
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            head, rest = stat.read_text().rsplit(")", 1)
+            if head.split("(", 1)[1] in names:
+                fields = rest.split()
+                total += (int(fields[11]) + int(fields[12])) / tick
+        except (OSError, ValueError, IndexError):
+            continue
+    return total
 
 
 def _line(label: str, m: dict[str, float]) -> str:
@@ -267,7 +323,17 @@ def main() -> None:
         default=None,
         help="sine amplitudes (gal) of the study (default the paper's 50 200 1000)",
     )
+    ap.add_argument(
+        "--grid",
+        choices=sorted(GRIDS),
+        default="fine",
+        help="structure grid: fine (26 T_eq x 9 w_s, default) or paper (6 x 9)",
+    )
+    ap.add_argument(
+        "--repeats", type=int, default=3, help="runs of each kind, interleaved (default 3)"
+    )
     args = ap.parse_args()
+    STUDY["structure"] = dict(GRIDS[args.grid])
     if args.amplitudes:
         STUDY["suites"]["sine"]["amplitudes_gal"] = args.amplitudes
     os.environ.setdefault("RAILQUAKE_CODE_FINGERPRINT", "false")  # shared, edited source tree
@@ -280,22 +346,49 @@ def main() -> None:
         from worker.local import warm_up
 
         warm_up({"simplified"})  # the kernels are loaded before timing (a warm node)
-        print(f"railquake pipeline benchmark: Table 1 sine suite, simplified model; "
-              f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f}; batch target "
+        print(f"railquake pipeline benchmark: Table 1 sine suite, simplified model, {args.grid} "
+              f"grid; {os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f}; batch target "
               f"{st.batch_target_seconds} s")  # fmt: skip
+        runs: dict[str, list[dict[str, float]]] = {"local1": [], "local2": [], "celery": []}
+        scaling: list[float] = []
+        bound: list[float] = []
         if not args.only_celery:
-            one = run_local(1, tmp)
-            print(_line("local, 1 process", one), flush=True)
-            two = run_local(2, tmp)
-            print(_line("local, 2 processes", two), flush=True)
-            print(f"local scaling 2 vs 1 processes: {one['wall_s'] / two['wall_s']:.2f}x")
-            print(
-                f"bare solver, 2 independent processes vs 1: {solver_only_scaling():.2f}x "
-                "(the machine's bound on any 2-process scaling)"
-            )
+            for rep in range(args.repeats):  # interleaved: the machine's mood hits every kind
+                one = run_local(1, tmp, rep)
+                print(_line("local, 1 process", one), flush=True)
+                two = run_local(2, tmp, rep)
+                print(_line("local, 2 processes", two), flush=True)
+                runs["local1"].append(one)
+                runs["local2"].append(two)
+                scaling.append(one["wall_s"] / two["wall_s"])
+                bound.append(solver_only_scaling())
+                print(f"local scaling 2 vs 1 processes: {scaling[-1]:.2f}x; bare solver in 2 "
+                      f"independent processes vs 1: {bound[-1]:.2f}x", flush=True)  # fmt: skip
         if not args.no_celery:
-            cel = run_celery(2, tmp)
-            print(_line("celery, 2 worker processes", cel), flush=True)
+            with celery_worker(2, tmp) as (url, broker, pid):
+                for _ in range(args.repeats):
+                    runs["celery"].append(run_celery(url, broker, pid, 2))
+                    m = runs["celery"][-1]
+                    print(_line("celery, 2 worker processes", m), flush=True)
+                    share = 100 * m["server_cpu_s"] / (2 * m["wall_s"])
+                    print(f"    PostgreSQL + Redis server CPU {m['server_cpu_s']:.2f} s = "
+                          f"{share:.1f} % of wall x procs (here they share the 2 cores with "
+                          "the workers)", flush=True)  # fmt: skip
+        print(f"\nmedians of {args.repeats} runs:")
+        labels = {"local1": "local, 1 process", "local2": "local, 2 processes",
+                  "celery": "celery, 2 worker processes"}  # fmt: skip
+        for key, ms in runs.items():
+            if ms:
+                print(
+                    f"  {labels[key]:<27} {median(m['cases_per_s'] for m in ms):6.0f} cases/s, "
+                    f"not in solver {100 * median(m['non_solver_share'] for m in ms):5.1f} % of "
+                    f"wall x procs (target < 10 %), "
+                    f"{100 * median(m['non_solver_cpu_share'] for m in ms):5.1f} % of CPU"
+                )
+        if scaling:
+            print(f"  local scaling 2 vs 1 processes: {median(scaling):.2f}x (target >= 1.8x); "
+                  f"the machine's bound (bare solver, 2 processes vs 1): {median(bound):.2f}x; "
+                  f"pipeline / bound {median(scaling) / median(bound):.2f}")  # fmt: skip
         print(f"load average at the end {os.getloadavg()[0]:.2f} (a shared machine: timings noisy)")
 
 
