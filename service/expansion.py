@@ -8,15 +8,17 @@ Cost model (the batch sizing; see docs/pipeline.md): a case costs ``steps × cos
 + cost_per_case`` seconds, where ``steps = duration / dt`` of the solver: sine duration
 ``cycles × T_in + free vibration``, design motions their generated duration, records theirs; the
 simplified model's dt is ``min(motion dt, T_eq/100, 5 ms)`` (solver.simplified.default_dt), the
-detailed model's 1 ms, unless the study sets ``solver.dt``. Batches are consecutive cases of equal
-estimated cost, each at least the target (``batch_target_seconds``, default 1 s), their number a
-multiple of the workers; when a study is small, the target shrinks to give every worker several
-batches, but never below ``batch_min_seconds`` (default 0.6 s: the required ~0.5 s of compute
-with a margin for an estimate ~20 % high). See :func:`make_batches`.
+detailed model's 1 ms, unless the study sets ``solver.dt``. Batches are consecutive cases whose
+estimated cost is the target (``batch_target_seconds``, default 1 s), except the last rounds,
+which taper down to ``batch_min_seconds`` (default 0.6 s: the required ~0.5 s of compute with a
+margin for an estimate ~15 % high) so that the workers finish together; their number is a
+multiple of the workers; when a study is small, the batches shrink to give every worker several,
+but never below ``batch_min_seconds``. See :func:`batch_sizes` and :func:`make_batches`.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Mapping, Sequence
 from typing import NamedTuple
@@ -141,38 +143,73 @@ def case_cost(
     return duration / dt * per_step + st.cost_per_case
 
 
-def make_batches(
-    costs: Sequence[float],
-    workers: int = 2,
-    settings: Settings | None = None,
-) -> list[int]:
-    """Batch number of each case: consecutive cases in batches of equal estimated cost.
+#: rounds of batches, one batch per worker each, whose size tapers from the target to the floor
+TAPER_ROUNDS = 3
 
-    ``costs`` in s; ``workers`` is the parallelism the study should be able to use. The number
-    of batches is ``total // target`` (so each batch costs at least the target, give or take one
-    case), rounded down to a multiple of ``workers`` when there are more batches than workers
-    (no worker idles through the last round), and raised if a batch would exceed
-    ``batch_max_cases``. The target is ``batch_target_seconds``, lowered for a small study to
-    give each worker 4 batches, but not below ``batch_min_seconds``.
+
+def batch_sizes(total: float, workers: int = 2, settings: Settings | None = None) -> list[float]:
+    """Estimated compute of each batch of a study of ``total`` s, in dispatch order, s.
+
+    Most batches cost ``batch_target_seconds``; the last :data:`TAPER_ROUNDS` rounds (one batch
+    per worker each) taper linearly from it down to ``batch_min_seconds``, so that the workers
+    finish close together: a worker that runs out of batches idles at most about one small
+    batch while the others finish theirs, not a full-size one. The number of batches is a
+    multiple of ``workers`` when there are more batches than workers. A study too small for a
+    taper is cut into equal batches: ``total // target`` of them, the target lowered to give
+    each worker 4 batches but not below the floor.
     """
     st = settings or get_settings()
-    n = len(costs)
-    if n == 0:
-        return []
     w = max(int(workers), 1)
-    total = float(sum(costs))
-    target = st.batch_target_seconds
+    target, floor = st.batch_target_seconds, min(st.batch_min_seconds, st.batch_target_seconds)
+    if total <= 0:
+        return [total]
+    taper = [
+        target - (target - floor) * (r + 1) / TAPER_ROUNDS
+        for r in range(TAPER_ROUNDS)
+        for _ in range(w)
+    ]
+    if target > floor and total >= sum(taper) + w * target:
+        k = int((total - sum(taper)) / target + 1e-9)
+        k -= k % w
+        head = (total - sum(taper)) / k  # within [target, target * (1 + w / k))
+        return [head] * k + taper
     if total / target < 4 * w:
         target = max(st.batch_min_seconds, min(target, total / (4 * w)))
     k = max(1, int(total / target + 1e-9))
     if k > w:
         k -= k % w
-    k = min(n, max(k, -(-n // st.batch_max_cases)))
-    share = total / k
+    return [total / k] * k
+
+
+def make_batches(
+    costs: Sequence[float],
+    workers: int = 2,
+    settings: Settings | None = None,
+) -> list[int]:
+    """Batch number of each case: consecutive cases in batches of the estimated compute given by
+    :func:`batch_sizes` (each boundary within one case of it).
+
+    ``costs`` in s; ``workers`` is the parallelism the study should be able to use. The number
+    of batches is raised, into equal ones, if a batch would exceed ``batch_max_cases`` cases.
+    """
+    st = settings or get_settings()
+    n = len(costs)
+    if n == 0:
+        return []
+    total = float(sum(costs))
+    sizes = batch_sizes(total, workers, st)
+    if len(sizes) < -(-n // st.batch_max_cases):
+        k = min(n, -(-n // st.batch_max_cases))
+        sizes = [total / k] * k
+    k = min(n, len(sizes))
+    ends = list(itertools.accumulate(sizes[:k]))
     out: list[int] = []
     acc = 0.0
+    j = 0
     for c in costs:
-        out.append(min(k - 1, int(acc / share)) if share > 0 else 0)
+        while j < k - 1 and acc >= ends[j] * (1.0 - 1e-12):
+            j += 1
+        out.append(j)
         acc += c
     return out
 

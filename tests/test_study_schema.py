@@ -121,15 +121,47 @@ def test_batches_reach_the_target():
     sums: dict[int, float] = {}
     for b, c in zip(batches, costs, strict=True):
         sums[b] = sums.get(b, 0.0) + c
-    assert len(sums) % 2 == 0  # a multiple of the workers
-    share = sum(costs) / len(sums)
-    assert share >= 1.0
-    # equal shares, give or take one case: every batch reaches the target, give or take one case
-    assert min(sums.values()) >= share - max(costs) >= 1.0 - max(costs)
-    assert max(sums.values()) <= share + max(costs)
+    k, big = len(sums), max(costs)
+    assert k % 2 == 0  # a multiple of the workers
+    sizes = expansion.batch_sizes(sum(costs), 2, st)
+    assert len(sizes) == k
+    # each batch is its planned size, give or take one case
+    assert all(abs(sums[j] - sizes[j]) <= big for j in range(k))
+    # the target for all but the taper, which falls to the floor in the last rounds
+    taper = 2 * expansion.TAPER_ROUNDS
+    assert all(1.0 <= x <= 1.0 * (1 + 2 / (k - taper)) for x in sizes[:-taper])
+    assert sizes[-taper:] == sorted(sizes[-taper:], reverse=True)
+    assert sizes[-1] == pytest.approx(0.5) and min(sums.values()) >= 0.5 - big
+    assert sum(sizes) == pytest.approx(sum(costs))
     # a detailed case costs more than the same simplified one
     c = cases[0]
     assert expansion.case_cost(d, c._replace(model="detailed"), st) > expansion.case_cost(d, c, st)
+
+
+def test_tapered_batches_shorten_the_wait_for_the_last_worker():
+    """Batches whose run times scatter by ±30 % (a shared machine), taken by 2 workers as they
+    become free: the tapered sizes leave the first worker to finish waiting for the other about
+    half as long as equal batches do."""
+    import random
+
+    st = Settings(batch_target_seconds=1.0, batch_min_seconds=0.6)
+    total = 30.0
+    tapered = expansion.batch_sizes(total, 2, st)
+    k = len(tapered)
+    equal = [total / k] * k
+    rng = random.Random(1)
+
+    def wait(sizes: list[float], noise: list[float]) -> float:
+        free = [0.0, 0.0]
+        for x, f in zip(sizes, noise, strict=True):
+            i = free.index(min(free))
+            free[i] += x * f
+        return max(free) - min(free)
+
+    trials = [[rng.uniform(0.7, 1.3) for _ in range(k)] for _ in range(2000)]
+    w_tapered = sum(wait(tapered, n) for n in trials) / len(trials)
+    w_equal = sum(wait(equal, n) for n in trials) / len(trials)
+    assert w_tapered < 0.75 * w_equal, (w_tapered, w_equal)
 
 
 def test_small_study_split_for_parallelism_but_not_below_minimum():
