@@ -97,6 +97,7 @@ def fill(url: str, owner: str) -> tuple[int, int]:
             )
         for k in range(0, len(results), 5000):
             s.execute(insert(ResultRow), results[k : k + 5000])
+        s.get(Study, sid).n_results = len(results)  # as worker.batch.store_results keeps it
     return sid, len(results)
 
 

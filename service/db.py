@@ -156,17 +156,48 @@ def current_revision(engine: Engine) -> str | None:
 
 def upgrade(url: str | None = None, revision: str = "head", engine: Engine | None = None) -> str:
     """Apply the migrations up to ``revision`` to the database at ``url``; return the revision."""
+    return _migrate("upgrade", url, revision, engine)
+
+
+def downgrade(url: str | None, revision: str, engine: Engine | None = None) -> str:
+    """Undo the migrations after ``revision`` on the database at ``url``; return the revision."""
+    return _migrate("downgrade", url, revision, engine)
+
+
+def _migrate(direction: str, url: str | None, revision: str, engine: Engine | None) -> str:
+    """Run Alembic's ``upgrade`` or ``downgrade`` to ``revision`` in one transaction.
+
+    On SQLite, foreign keys are not enforced while the migrations run: a migration that alters a
+    table recreates it (Alembic's batch mode: copy, drop the old one, rename), and dropping a
+    table with enforcement on would cascade into the rows that reference it (every result of a
+    recreated ``cases`` table). ``PRAGMA foreign_key_check`` then checks that every reference
+    still holds before the migration commits.
+    """
     from alembic import command
 
     url = database_url(url)
     own = engine is None
     if engine is None:
         engine = _make_engine(url)
+    sqlite = engine.dialect.name == "sqlite"
     try:
         cfg = _alembic_config(url)
-        with engine.begin() as conn:
-            cfg.attributes["connection"] = conn
-            command.upgrade(cfg, revision)
+        with engine.connect() as conn:
+            if sqlite:  # outside a transaction, where the pragma takes effect
+                conn.exec_driver_sql("PRAGMA foreign_keys=OFF")
+                conn.commit()
+            try:
+                with conn.begin():
+                    cfg.attributes["connection"] = conn
+                    getattr(command, direction)(cfg, revision)
+                    if sqlite:
+                        bad = conn.exec_driver_sql("PRAGMA foreign_key_check").all()
+                        if bad:
+                            raise RuntimeError(f"migration broke {len(bad)} references: {bad[:3]}")
+            finally:
+                if sqlite:
+                    conn.exec_driver_sql("PRAGMA foreign_keys=ON")
+                    conn.commit()
         return current_revision(engine) or ""
     finally:
         if own:

@@ -66,6 +66,8 @@ class Study(Base):
     railquake_version: Mapped[str] = mapped_column(String(64))
     status: Mapped[str] = mapped_column(String(16), default="queued")
     n_cases: Mapped[int] = mapped_column(Integer, default=0)
+    #: results stored, kept by the transaction that stores them (worker.batch.store_results)
+    n_results: Mapped[int] = mapped_column(Integer, default=0, server_default="0")
     n_batches: Mapped[int] = mapped_column(Integer, default=0)
     #: estimated compute of the whole study, s (the batch-sizing cost model)
     est_compute_s: Mapped[float] = mapped_column(Double, default=0.0)

@@ -188,8 +188,7 @@ def study_status(
 ) -> StudyInfo:
     """Status, counts, progress, outcomes and timings of one study."""
     study = get_owned_study(session, owner, study_id)
-    n = session.scalar(select(func.count()).where(ResultRow.study_id == study_id)) or 0
-    return _info(study, int(n), _outcomes(session, study_id), with_definition)
+    return _info(study, study.n_results, _outcomes(session, study_id), with_definition)
 
 
 def list_studies(
@@ -208,16 +207,7 @@ def list_studies(
             .limit(limit)
         )
     )
-    counts: dict[int, int] = {}
-    if studies:
-        counts = dict(
-            session.execute(
-                select(ResultRow.study_id, func.count())
-                .where(ResultRow.study_id.in_([s.id for s in studies]))
-                .group_by(ResultRow.study_id)
-            ).all()
-        )
-    return [_info(s, int(counts.get(s.id, 0))) for s in studies], int(total)
+    return [_info(s, s.n_results) for s in studies], int(total)
 
 
 # ----------------------------------------------------------------------------- spectra

@@ -132,6 +132,7 @@ def test_celery_worker_killed_mid_study(pg_url, redis_url, celery_queue, rq_env,
             select(func.count(func.distinct(ResultRow.case_id))).where(ResultRow.study_id == sid)
         )
         assert n_results == n_distinct == n  # every case exactly once
+        assert st.n_results == n  # the counter kept by the storing transactions is exact
         missing = s.scalar(
             select(func.count())
             .select_from(Case)

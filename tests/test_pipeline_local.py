@@ -11,7 +11,7 @@ from sqlalchemy import func, select
 
 import solver
 from service import db, execution, queries
-from service.models import ResultRow
+from service.models import ResultRow, Study
 from service.settings import get_settings
 from service.study_schema import parse_definition
 from worker import batch as wb
@@ -62,6 +62,8 @@ def test_pool_results_equal_direct_solver_calls(rq_env, sqlite_url):
     # running it again changes nothing
     again = execution.run_local(study.id, workers=2, db_url=sqlite_url)
     assert again.n_computed == 0 and stored_peaks(sqlite_url, study.id) == peaks
+    with db.session_factory(sqlite_url)() as s:  # the counter of concurrent writers is exact
+        assert s.get(Study, study.id).n_results == 48
 
 
 def test_inline_equals_pool_and_solver_dt_is_used(rq_env, sqlite_url):

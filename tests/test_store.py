@@ -35,10 +35,10 @@ def test_migration_creates_schema_and_is_idempotent(db_url):
     assert db.upgrade(db_url) == db.head_revision()  # a second upgrade is a no-op
 
 
-def test_migration_0003_round_trip_keeps_case_states(db_url):
+def test_migration_round_trip_keeps_case_states(db_url):
     """0003 drops cases.status (derived from the results); its downgrade rebuilds the column
-    from the results, and upgrading again drops it: no data is lost either way."""
-    from alembic import command
+    from the results, and upgrading again drops it; 0004 counts the results into
+    studies.n_results. No data is lost either way (on SQLite, tables are recreated)."""
     from sqlalchemy import text
 
     with db.session_factory(db_url)() as s:
@@ -47,13 +47,11 @@ def test_migration_0003_round_trip_keeps_case_states(db_url):
     wb.run_batch(sid, 0, db_url)  # some cases have a result (batch 0), maybe all
     with db.session_factory(db_url)() as s:
         n_done = s.scalar(select(func.count()).where(ResultRow.study_id == sid))
+    assert n_done > 0
     db.dispose_engines()
     engine = db._make_engine(db_url)
     try:
-        cfg = db._alembic_config(db_url)
-        with engine.begin() as conn:
-            cfg.attributes["connection"] = conn
-            command.downgrade(cfg, "0002")
+        assert db.downgrade(db_url, "0002", engine=engine) == "0002"
         with engine.connect() as conn:
             states = dict(
                 conn.execute(
@@ -64,6 +62,13 @@ def test_migration_0003_round_trip_keeps_case_states(db_url):
         assert states.get("done", 0) == n_done and states.get("pending", 0) == n - n_done
         assert db.upgrade(db_url, engine=engine) == db.head_revision()
         assert "status" not in {c["name"] for c in inspect(engine).get_columns("cases")}
+        with engine.connect() as conn:  # nothing lost on the way (SQLite recreates tables)
+            q = "SELECT count(*) FROM results WHERE study_id = :s"
+            assert conn.execute(text(q), {"s": sid}).scalar() == n_done
+            q = "SELECT n_results FROM studies WHERE id = :s"  # 0004 counts the results
+            assert conn.execute(text(q), {"s": sid}).scalar() == n_done
+            if engine.dialect.name == "sqlite":  # enforcement is back on after migrating
+                assert conn.execute(text("PRAGMA foreign_keys")).scalar() == 1
     finally:
         engine.dispose()
 

@@ -510,35 +510,76 @@ def _stamp(dialect: Any, t: Any) -> Any:
 
 def upsert_results(session: Session, rows: list[dict[str, Any]]) -> int:
     """Insert result rows (from :func:`result_row`), doing nothing for a case that already has
-    one; return the number of rows written.
+    one, and add the rows written to their studies' ``n_results``; return the number written.
 
-    On SQLite and PostgreSQL this is one ``INSERT ... ON CONFLICT (case_id) DO NOTHING`` run by
-    the driver's executemany on prepared tuples (the summary serialised once here), which costs
-    less than half of SQLAlchemy's per-row parameter processing.
+    On SQLite and PostgreSQL the rows go through :func:`store_values` (prepared tuples, the
+    summary serialised once here), which costs less than half of SQLAlchemy's per-row parameter
+    processing.
     """
-    if not rows:
-        return 0
-    dialect = session.connection().dialect
-    if _fast_dialect(dialect) is None:
-        existing = set(
-            session.scalars(
-                select(ResultRow.case_id).where(ResultRow.case_id.in_([r["case_id"] for r in rows]))
-            )
-        )
-        fresh = [r for r in rows if r["case_id"] not in existing]
-        if fresh:
-            # a declarative class's __table__ is a Table (typed as FromClause by SQLAlchemy)
-            session.execute(cast(Table, ResultRow.__table__).insert(), fresh)
-        return len(fresh)
-    plain = RESULT_COLUMNS[:-2]
-    stamps: dict[Any, Any] = {}
-    params = []
+    by_study: dict[int, list[dict[str, Any]]] = {}
     for r in rows:
-        t = r["created_at"]
-        if t not in stamps:
-            stamps[t] = _stamp(dialect, t)
-        params.append(tuple([r[c] for c in plain]) + (dumps_summary(r["summary"]), stamps[t]))
-    return _insert_values(session, params)
+        by_study.setdefault(int(r["study_id"]), []).append(r)
+    dialect = session.connection().dialect
+    written = 0
+    for study_id, group in by_study.items():
+        if _fast_dialect(dialect) is None:
+            n = _generic_insert(session, group)
+            if n:
+                add_results(session, study_id, n)
+        else:
+            plain = RESULT_COLUMNS[:-2]
+            stamps: dict[Any, Any] = {}
+            params = []
+            for r in group:
+                t = r["created_at"]
+                if t not in stamps:
+                    stamps[t] = _stamp(dialect, t)
+                summary = dumps_summary(r["summary"])
+                params.append(tuple([r[c] for c in plain]) + (summary, stamps[t]))
+            n = store_values(session, study_id, params)
+        written += n
+    return written
+
+
+def _generic_insert(session: Session, rows: list[dict[str, Any]]) -> int:
+    """Insert the rows whose case has no result yet, through SQLAlchemy (other databases)."""
+    existing = set(
+        session.scalars(
+            select(ResultRow.case_id).where(ResultRow.case_id.in_([r["case_id"] for r in rows]))
+        )
+    )
+    fresh = [r for r in rows if r["case_id"] not in existing]
+    if fresh:
+        # a declarative class's __table__ is a Table (typed as FromClause by SQLAlchemy)
+        session.execute(cast(Table, ResultRow.__table__).insert(), fresh)
+    return len(fresh)
+
+
+def store_values(session: Session, study_id: int, params: list[tuple[Any, ...]]) -> int:
+    """Insert the prepared result tuples of study ``study_id`` (:func:`_insert_values`) and add
+    the rows written to its ``n_results``, in the caller's transaction; return the rows written.
+    """
+    n = _insert_values(session, params) if params else 0
+    if n:
+        add_results(session, study_id, n)
+    return n
+
+
+def add_results(session: Session, study_id: int, n: int) -> tuple[int, int]:
+    """Add ``n`` to the result counter of study ``study_id`` in the caller's transaction (the
+    one that stored the rows, so the counter is exact); return (n_results, n_cases) after it.
+
+    The update locks the study's row until the transaction ends: concurrent batches of a study
+    add in turn, and each sees the count including every batch committed before it.
+    """
+    row = session.execute(
+        update(Study)
+        .where(Study.id == study_id)
+        .values(n_results=Study.n_results + n)
+        .returning(Study.n_results, Study.n_cases)
+        .execution_options(synchronize_session=False)
+    ).one()
+    return int(row[0]), int(row[1])
 
 
 def _fail_study(session_factory: Callable[[], Session], study_id: int, message: str) -> None:
@@ -634,7 +675,6 @@ def run_batch(
             )
             .all()
         )
-        n_total = study.n_cases
         record_ids = sorted(
             {int(r.wave.removeprefix("record:")) for r in rows if r.wave.startswith("record:")}
         )
@@ -683,12 +723,17 @@ def run_batch(
     report.solver_s, report.solver_cpu_s = solver_s, solver_cpu_s
     report.n_computed = len(out)
 
-    if out:
-        with factory() as s, s.begin():
-            report.n_written = _insert_values(s, out) if fast else upsert_results(s, out)
-    # counted after our commit: the last batch to commit sees every result
+    # the results, the study's result counter and (by the batch that completes it) the study's
+    # status in one transaction: the counter is exact, and its row lock orders the batches
     with factory() as s, s.begin():
-        n_done = s.scalar(select(func.count()).where(ResultRow.study_id == study_id)) or 0
+        if fast:
+            report.n_written = store_values(s, study_id, out)
+        else:
+            report.n_written = upsert_results(s, out)
+        # our own update, if we wrote, holds the row: this is the count after our batch
+        n_done, n_total = s.execute(
+            select(Study.n_results, Study.n_cases).where(Study.id == study_id)
+        ).one()
         if n_done >= n_total:
             s.execute(
                 update(Study)

@@ -21,7 +21,6 @@ from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 
-from sqlalchemy import func, select
 from sqlalchemy.exc import OperationalError
 
 from worker.batch import BatchReport, prepare_batches, run_batch
@@ -75,14 +74,18 @@ def warm_up(models: set[str]) -> None:
 
 def _counts(db_url: str | None, study_id: int) -> tuple[str, int, int, set[str]]:
     from service.db import session_factory
-    from service.models import ResultRow, Study
+    from service.models import Study
 
     with session_factory(db_url)() as s:
         study = s.get(Study, study_id)
         if study is None:
             raise LookupError(f"study {study_id}: not found")
-        n = s.scalar(select(func.count()).where(ResultRow.study_id == study_id)) or 0
-        return study.status, int(n), study.n_cases, set(study.definition.get("models", []))
+        return (
+            study.status,
+            study.n_results,
+            study.n_cases,
+            set(study.definition.get("models", [])),
+        )
 
 
 def _set_cancelled(db_url: str | None, study_id: int) -> None:

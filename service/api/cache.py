@@ -14,7 +14,6 @@ from collections import OrderedDict
 from collections.abc import Callable, Hashable
 from typing import Any, TypeVar
 
-from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 T = TypeVar("T")
@@ -85,11 +84,9 @@ class ResultCache:
 def results_state(session: Session, owner: str, study_id: int) -> tuple[Hashable, ...]:
     """The cache key part of a study's results; raises NotFound for another owner's id."""
     from service.execution import get_owned_study
-    from service.models import ResultRow
 
     study = get_owned_study(session, owner, study_id)
-    n = session.scalar(select(func.count()).where(ResultRow.study_id == study_id)) or 0
-    return (study.id, study.definition_hash, str(study.created_at), int(n))
+    return (study.id, study.definition_hash, str(study.created_at), study.n_results)
 
 
 class Warmer:
