@@ -69,6 +69,18 @@ def test_fast_row_non_finite_values_become_null_and_stay_in_the_summary():
     }
 
 
+def test_numpy_energy_terms_are_written_as_plain_floats():
+    """Energy terms that are numpy scalars leave the one-expression fast check for the checked
+    path, which writes them as the floats json.dumps would."""
+    res = solver.Result(
+        max_disp_m=0.1, residual_disp_m=0.0, max_abs_acc_m_s2=1.0, status="ok", n_steps=3,
+        dt=0.01, energy={"input": np.float64(2.5), "error": np.float64(1e-15)},
+    )  # fmt: skip
+    fast, ref = _both(res)
+    assert fast is not None and _same(fast, ref), (fast, ref)
+    assert fast[17] == '{"energy_input": 2.5, "energy_error": 1e-15}'
+
+
 def test_other_results_take_the_generic_path():
     base = dict(max_disp_m=0.1, residual_disp_m=0.0, max_abs_acc_m_s2=1.0, status="ok",
                 n_steps=3, dt=0.01)  # fmt: skip

@@ -299,8 +299,29 @@ def _fast_values(
     status, n_steps, iters = result.status, result.n_steps, result.newton_iterations
     if status.__class__ is not str or n_steps.__class__ is not int or iters.__class__ is not int:
         return None
-    vals = [result.max_disp_m, result.residual_disp_m, result.max_abs_acc_m_s2, result.dt,
-            result.max_force_N]  # fmt: skip
+    d, r, a, dt, f = (result.max_disp_m, result.residual_disp_m, result.max_abs_acc_m_s2,
+                      result.dt, result.max_force_N)  # fmt: skip
+    energy = result.energy
+    if summary_out is dumps_summary and (
+        d.__class__ is float
+        and r.__class__ is float
+        and a.__class__ is float
+        and dt.__class__ is float
+        and f.__class__ is float
+    ):
+        # the usual case, checked in one expression: every scalar and energy term a finite float
+        # (a sum of them is finite, or it is NaN/inf and the general path below sorts it out)
+        ev = tuple(energy.values())
+        total = d + r + a + dt + f + sum(ev)
+        if total - total == 0.0 and all(e.__class__ is float for e in ev):
+            keys = tuple(energy)
+            tmpl = _ENERGY_JSON.get(keys) or _energy_template(keys)
+            return (
+                case_id, study_id, status, status == "wheel_unloaded", d or 0.0, r, a, f, None,
+                None, None, n_steps, dt, iters, compute_s, compute_cpu_s, version, tmpl % ev,
+                stamp,
+            )  # fmt: skip
+    vals = [d, r, a, dt, f]
     extras: dict[str, Any] = {}
     for i, v in enumerate(vals):
         if v.__class__ is not float:
@@ -308,16 +329,15 @@ def _fast_values(
         if v - v != 0.0:  # NaN or ±inf: NULL, and the key kept in the JSON summary
             vals[i] = None
             extras[_NULLABLE[i]] = None
-    energy = result.energy
     summary: Any = None
     if summary_out is dumps_summary and not extras:
-        # the usual case: the JSON text is the energy terms alone, written with a template
-        ev = [float(e) for e in energy.values()]
-        total = sum(ev)
+        # the JSON text is the energy terms alone (as floats), written with a template
+        terms = tuple(float(e) for e in energy.values())
+        total = sum(terms)
         if total - total == 0.0:  # every term finite (else NaN/inf: the dict path below)
             keys = tuple(energy)
             tmpl = _ENERGY_JSON.get(keys) or _energy_template(keys)
-            summary = tmpl % tuple(map(float.__repr__, ev))
+            summary = tmpl % terms
     if summary is None:
         for k, e in energy.items():
             e = float(e)
@@ -334,9 +354,9 @@ _ENERGY_JSON: dict[tuple[Any, ...], str] = {}
 
 
 def _energy_template(keys: tuple[Any, ...]) -> str:
-    """The JSON text of a summary holding only the energy terms ``keys``, with a ``%s`` for each
-    value (the keys escaped as the json module does)."""
-    items = [_ENCODE(f"energy_{k}").replace("%", "%%") + ": %s" for k in keys]
+    """The JSON text of a summary holding only the energy terms ``keys``, with a ``%r`` for each
+    value (a float's repr is its JSON text; the keys escaped as the json module does)."""
+    items = [_ENCODE(f"energy_{k}").replace("%", "%%") + ": %r" for k in keys]
     tmpl = "{" + ", ".join(items) + "}"
     if len(_ENERGY_JSON) < 64:
         _ENERGY_JSON[keys] = tmpl
@@ -671,7 +691,9 @@ def run_batch(
                     Case.period_s,
                 )
                 .where(Case.study_id == study_id, Case.batch == batch, ~has_result)
-                .order_by(Case.idx)
+                # the insertion order, idx order in practice: the (study_id, batch) index gives
+                # the rows in it without a sort on SQLite
+                .order_by(Case.id)
             )
             .all()
         )
@@ -717,7 +739,14 @@ def run_batch(
         solver_s += dt_case
         solver_cpu_s += cpu_case
         if fast:
-            append(_values(r[0], study_id, res, dt_case, cpu_case, version, dumps_summary, stamp))
+            row = _fast_values(
+                r[0], study_id, res, dt_case, cpu_case, version, dumps_summary, stamp
+            )
+            if row is None:
+                row = _generic_values(
+                    r[0], study_id, res, dt_case, cpu_case, version, dumps_summary, stamp
+                )
+            append(row)
         else:
             append(result_row(r[0], study_id, res, dt_case, cpu_case, version, now))
     report.solver_s, report.solver_cpu_s = solver_s, solver_cpu_s
