@@ -120,7 +120,9 @@ class ResultRow(Base):
     case_id: Mapped[int] = mapped_column(
         ForeignKey("cases.id", ondelete="CASCADE"), primary_key=True
     )
-    study_id: Mapped[int] = mapped_column(ForeignKey("studies.id", ondelete="CASCADE"), index=True)
+    #: the case's study (denormalised for per-study queries; no foreign key of its own: the
+    #: case's ties the result to the study, and deleting a study cascades through its cases)
+    study_id: Mapped[int] = mapped_column(Integer, index=True)
     status: Mapped[str] = mapped_column(String(16))
     #: a wheel load reached zero at some time (whatever the final status)
     wheel_unloaded: Mapped[bool] = mapped_column(Boolean, default=False)

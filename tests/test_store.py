@@ -73,6 +73,42 @@ def test_migration_round_trip_keeps_case_states(db_url):
         engine.dispose()
 
 
+def test_migrations_match_the_models(db_url):
+    """The schema the migrations build is the one the models declare (Alembic's autogenerate
+    comparison finds nothing to change)."""
+    from alembic.autogenerate import compare_metadata
+    from alembic.runtime.migration import MigrationContext
+
+    from service.models import Base
+
+    with db.get_engine(db_url).connect() as conn:
+        diff = compare_metadata(MigrationContext.configure(conn), Base.metadata)
+    assert diff == []
+
+
+def test_deleting_a_study_cascades_to_its_results(db_url):
+    """Through the database alone (no application code): the study's cases go with it, and
+    their results with them (the results' only foreign key is to their case)."""
+    from sqlalchemy import text
+
+    with db.session_factory(db_url)() as s:
+        study = execution.create_study(s, "cascade", small())
+        sid = study.id
+    wb.run_batch(sid, 0, db_url)
+    engine = db.get_engine(db_url)
+    fks = inspect(engine).get_foreign_keys("results")
+    assert [fk["constrained_columns"] for fk in fks] == [["case_id"]]
+    with engine.begin() as conn:
+        assert conn.execute(
+            text("SELECT count(*) FROM results WHERE study_id = :s"), {"s": sid}
+        ).scalar()
+        conn.execute(text("DELETE FROM studies WHERE id = :s"), {"s": sid})
+    with engine.connect() as conn:
+        for table in ("cases", "results"):
+            q = text(f"SELECT count(*) FROM {table} WHERE study_id = :s")
+            assert conn.execute(q, {"s": sid}).scalar() == 0, table
+
+
 def test_auto_upgrade_on_first_use(rq_env, tmp_path):
     url = f"sqlite:///{tmp_path / 'fresh' / 'x.db'}"
     engine = db.get_engine(url)
