@@ -156,7 +156,7 @@ def study_run(
     """Run a study: locally in a process pool, or on Celery workers when a broker is set."""
     import os
 
-    from service import execution, queries
+    from service import execution
     from service.settings import get_settings
     from service.study_schema import load_definition
 
@@ -180,10 +180,19 @@ def study_run(
         if url:
             execution.dispatch_celery(s, study, url)
             typer.echo(f"dispatched to Celery at {url} (queue {st.celery_queue})")
+    _follow(sid, n, url, n_workers, detach)
+
+
+def _follow(sid: int, n: int, url: str | None, n_workers: int, detach: bool) -> None:
+    """Run study ``sid`` locally (no broker) or follow it on Celery, with a progress bar; print
+    its final state; exit 1 unless it is done."""
+    from service import execution, queries
+
     if url and detach:
         typer.echo(f"follow it with: railquake study status {sid}")
         return
     t0 = time.perf_counter()
+    failure = ""
     with _progress_bar() as bar:
         task = bar.add_task(f"study {sid}", total=n)
         if url:
@@ -206,8 +215,12 @@ def study_run(
                 )
             except KeyboardInterrupt:
                 bar.stop()
-                typer.echo(f"\nstudy {sid} cancelled; rerun its pending cases with a new study")
+                typer.echo(
+                    f"\nstudy {sid} cancelled; its missing cases: railquake study resume {sid}"
+                )
                 raise typer.Exit(130) from None
+            except RuntimeError as exc:  # a failed batch: the study records why, printed below
+                failure = _one_line(exc)
     wall = time.perf_counter() - t0
     with _session() as s:
         info = queries.study_status(s, _owner(), sid)
@@ -215,11 +228,52 @@ def study_run(
         f"study {sid}: {info.status}, {info.n_results}/{info.n_cases} results in {wall:.1f} s "
         f"({info.n_results / max(wall, 1e-9):.0f} cases/s)"
     )
-    if info.error:
-        typer.echo(f"error: {info.error}", err=True)
+    if info.error or failure:
+        typer.echo(f"error: {info.error or failure}", err=True)
     if info.status != "done":
+        if info.status in ("failed", "cancelled"):
+            typer.echo(f"the results stored are kept; the missing cases: "
+                       f"railquake study resume {sid}", err=True)  # fmt: skip
         raise typer.Exit(1)
     typer.echo(f"tables: railquake study show {sid} [--correlation] [--ratios]")
+
+
+@study_app.command("resume")
+@friendly
+def study_resume(
+    study_id: int = typer.Argument(..., help="study id"),
+    workers: int | None = typer.Option(None, "--workers", "-w", min=1, help="local processes"),
+    broker: str | None = typer.Option(None, help="send the batches to Celery at this broker"),
+    detach: bool = typer.Option(False, help="with a broker: submit and return at once"),
+) -> None:
+    """Compute the missing cases of a cancelled, failed or interrupted study (the results
+    stored are kept; a done study has none)."""
+    import os
+
+    from service import execution, queries
+    from service.settings import get_settings
+
+    st = get_settings()
+    url = broker or st.broker_url
+    n_workers = workers or st.local_workers or os.cpu_count() or 1
+    with _session() as s:
+        info = queries.study_status(s, _owner(), study_id)
+        if info.status == "done":
+            typer.echo(f"study {study_id} is done: {info.n_results}/{info.n_cases} results")
+            return
+        typer.echo(
+            f"study {study_id} '{info.name}': {info.status}, "
+            f"{info.n_cases - info.n_results} of {info.n_cases} cases missing"
+        )
+        if url:
+            from worker.celery_app import check_broker
+
+            check_broker(url)
+            n_sent = execution.dispatch_celery(
+                s, execution.get_owned_study(s, _owner(), study_id), url
+            )
+            typer.echo(f"{n_sent} batches dispatched to Celery at {url} (queue {st.celery_queue})")
+    _follow(study_id, info.n_cases, url, n_workers, detach)
 
 
 @study_app.command("status")

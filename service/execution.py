@@ -21,7 +21,7 @@ from sqlalchemy import delete, insert, select
 from sqlalchemy.orm import Session
 
 from service import expansion
-from service.models import Case, MotionRow, ResultRow, Study, utcnow
+from service.models import BatchStart, Case, MotionRow, ResultRow, Study, utcnow
 from service.settings import get_settings, railquake_version
 from service.study_schema import StudyDefinition
 
@@ -158,6 +158,17 @@ def pending_batches(session: Session, study_id: int) -> list[int]:
     )
 
 
+def requeue(session: Session, study: Study) -> None:
+    """Make a cancelled or failed study runnable again (the caller commits): queued, its error
+    cleared and its batches' start counts forgotten (resuming is a decision to try again; the
+    stored results are kept and only the missing cases will be computed)."""
+    if study.status in ("cancelled", "failed"):
+        study.status = "queued"
+        study.error = None
+        study.finished_at = None
+        session.execute(delete(BatchStart).where(BatchStart.study_id == study.id))
+
+
 def dispatch_celery(session: Session, study: Study, broker_url: str | None = None) -> int:
     """Send one Celery task per pending batch of ``study``; return the number sent.
 
@@ -170,10 +181,7 @@ def dispatch_celery(session: Session, study: Study, broker_url: str | None = Non
     check_broker(broker_url)
     batches = pending_batches(session, study.id)
     study.executor = "celery"
-    if study.status in ("cancelled", "failed"):
-        study.status = "queued"
-        study.error = None
-        study.finished_at = None
+    requeue(session, study)
     session.commit()
     queue = get_settings().celery_queue
     try:
@@ -268,6 +276,7 @@ def cancel_study(session: Session, owner: str, study_id: int) -> Study:
 def delete_study(session: Session, owner: str, study_id: int) -> None:
     """Delete a study with its cases and results; commit."""
     get_owned_study(session, owner, study_id)
+    session.execute(delete(BatchStart).where(BatchStart.study_id == study_id))
     session.execute(delete(ResultRow).where(ResultRow.study_id == study_id))
     session.execute(delete(Case).where(Case.study_id == study_id))
     session.execute(delete(Study).where(Study.id == study_id))

@@ -151,6 +151,22 @@ class ResultRow(Base):
     created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
 
 
+class BatchStart(Base):
+    """A batch that was started and has not finished: how many times (worker.batch.run_batch
+    counts a start before computing and deletes the row when it stores the results). A batch
+    that kills its process (redelivered by Celery, resubmitted by the local executor) is
+    stopped after ``max_batch_starts`` starts with its study failed, instead of forever."""
+
+    __tablename__ = "batch_starts"
+
+    study_id: Mapped[int] = mapped_column(
+        ForeignKey("studies.id", ondelete="CASCADE"), primary_key=True
+    )
+    batch: Mapped[int] = mapped_column(Integer, primary_key=True)
+    starts: Mapped[int] = mapped_column(Integer, default=0)
+    last_started_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+
+
 class MotionRow(Base):
     """A stored ground motion (an imported record, ...): samples as a little-endian float blob.
 

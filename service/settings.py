@@ -53,6 +53,9 @@ class Settings(BaseSettings):
     #: (~20 us on SQLite, ~40 us on PostgreSQL), so that batches of many short cases and of few
     #: long ones take the same wall time
     cost_per_case: float = Field(default=4e-5, ge=0)
+    #: a batch started this many times without finishing (it kills the process that runs it:
+    #: out of memory, a crash in native code) fails its study instead of being run again
+    max_batch_starts: int = Field(default=3, ge=1)
     #: apply pending migrations automatically when a database is first used
     auto_upgrade: bool = True
     #: record a fingerprint of the solver's sources in the version (see railquake_version)

@@ -65,6 +65,33 @@ def test_study_run_show_export_report(cli, tmp_path):
     assert r.exit_code == 0 and "done" in r.output  # a finished study stays done
 
 
+def test_study_resume_computes_the_missing_cases(cli, tmp_path):
+    """A study stopped half-way (cancelled, with half its results and a batch start left
+    behind) is completed by `study resume`: only the missing cases, nothing stored twice."""
+    from sqlalchemy import delete, func, select
+
+    from service.models import Case, ResultRow, Study
+    from worker import batch as wb
+
+    f = tmp_path / "s.toml"
+    f.write_text(STUDY)
+    assert cli("study", "run", str(f), "--workers", "1").exit_code == 0
+    with db.session_scope() as s:
+        ids = list(s.scalars(select(Case.id).where(Case.study_id == 1).order_by(Case.idx)))
+        s.execute(delete(ResultRow).where(ResultRow.case_id.in_(ids[10:])))
+        s.get(Study, 1).n_results = 10
+        s.get(Study, 1).status = "cancelled"
+        wb.count_start(s, 1, 0)
+    r = cli("study", "resume", "1", "--workers", "2")
+    assert r.exit_code == 0, r.output
+    assert "cancelled, 10 of 20 cases missing" in r.output and "study 1: done, 20/20" in r.output
+    with db.session_scope() as s:
+        assert s.scalar(select(func.count()).where(ResultRow.study_id == 1)) == 20
+    r = cli("study", "resume", "1")
+    assert r.exit_code == 0 and "study 1 is done: 20/20 results" in r.output
+    assert "error: study 9: not found" in cli("study", "resume", "9").output
+
+
 @pytest.mark.parametrize(
     "args, message",
     [

@@ -242,3 +242,72 @@ def test_pool_process_killed_batch_is_requeued(pg_url, redis_url, celery_queue, 
     with db.session_factory(pg_url)() as s:
         assert s.get(Study, sid).status == "done"
     assert "WorkerLostError" in (tmp_path / "worker.log").read_text(errors="replace")
+
+
+def test_batch_that_kills_every_pool_process_fails_the_study(
+    pg_url, redis_url, celery_queue, rq_env, tmp_path
+):
+    """A batch whose case kills the pool process every time (as the OS does for memory) is
+    requeued by reject_on_worker_lost; without a bound it would be forever. After
+    max_batch_starts starts it fails the study with a message naming it, and is acknowledged:
+    the queue is left empty and the worker alive."""
+    rq_env(
+        database_url=pg_url, broker_url=redis_url, celery_queue=celery_queue,
+        batch_target_seconds=0.06, batch_min_seconds=0.04, code_fingerprint="false",
+    )  # fmt: skip
+    env = {k: v for k, v in os.environ.items() if not k.startswith("RAILQUAKE_")}
+    env.update(
+        RAILQUAKE_DATABASE_URL=pg_url,
+        RAILQUAKE_BROKER_URL=redis_url,
+        RAILQUAKE_CELERY_QUEUE=celery_queue,
+        RAILQUAKE_BROKER_VISIBILITY_TIMEOUT="600",
+        RAILQUAKE_DATA_DIR=str(tmp_path / "data"),
+        RAILQUAKE_CODE_FINGERPRINT="false",
+        RAILQUAKE_MAX_BATCH_STARTS="2",
+    )
+    with db.session_factory(pg_url)() as s:
+        study = execution.create_study(s, "celery-poison", parse_definition(DEFN))
+        sid = study.id
+        poison = s.execute(
+            select(Case.batch, Case.T_eq, Case.w_s, Case.period_s)
+            .where(Case.study_id == sid)
+            .order_by(Case.idx)
+            .offset(study.n_cases // 2)
+            .limit(1)
+        ).one()
+    # the worker with a fault planted in its solver glue (inherited by its forked pool)
+    bootstrap = (
+        "import os, sys\n"
+        "import worker.batch as wb\n"
+        "real = wb.compute_case\n"
+        "def dies(defn, c, records=None, record=False):\n"
+        f"    if (c.T_eq, c.w_s, c.period_s) == {(poison.T_eq, poison.w_s, poison.period_s)!r}:\n"
+        "        os._exit(137)\n"
+        "    return real(defn, c, records, record)\n"
+        "wb.compute_case = dies\n"
+        "sys.argv = ['railquake', 'worker', '-c', '1', '--loglevel', 'INFO']\n"
+        "from service.cli import main\n"
+        "main()\n"
+    )
+    log = tmp_path / "worker.log"
+    worker = subprocess.Popen(
+        [sys.executable, "-c", bootstrap], cwd=REPO, env=env, stdout=log.open("ab"),
+        stderr=subprocess.STDOUT, start_new_session=True,
+    )  # fmt: skip
+    try:
+        with db.session_factory(pg_url)() as s:
+            execution.dispatch_celery(s, s.get(Study, sid), redis_url)
+
+        def status() -> str:
+            with db.session_factory(pg_url)() as s:
+                return s.get(Study, sid).status
+
+        wait_for(lambda: status() == "failed", 90, "the study to fail")
+        wait_for(lambda: unacked_in(redis_url, celery_queue) == 0, 30, "the queue to drain")
+        assert worker.poll() is None, "the worker's main process survives its pool's deaths"
+    finally:
+        stop(worker)
+    with db.session_factory(pg_url)() as s:
+        st = s.get(Study, sid)
+    assert f"batch {poison.batch} was started 2 times without finishing" in st.error
+    assert "WorkerLostError" in log.read_text(errors="replace")

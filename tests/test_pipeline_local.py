@@ -11,7 +11,7 @@ from sqlalchemy import func, select
 
 import solver
 from service import db, execution, queries
-from service.models import ResultRow, Study
+from service.models import Case, ResultRow, Study
 from service.settings import get_settings
 from service.study_schema import parse_definition
 from worker import batch as wb
@@ -135,6 +135,52 @@ def test_failing_case_fails_the_study_with_its_message(rq_env, sqlite_url, monke
     with db.session_factory(sqlite_url)() as s:
         info = queries.study_status(s, owner, study.id)
     assert info.status == "failed" and "FloatingPointError: synthetic failure" in info.error
+
+
+def test_a_batch_that_kills_its_process_fails_the_study_naming_it(rq_env, sqlite_url, monkeypatch):
+    """A case that kills the process running it (as the OS does for memory): the pool breaks
+    and every running batch is lost; those are rerun alone, so that only the culprit is charged
+    with its starts, and after max_batch_starts it fails the study with a message naming it
+    (no traceback, no study left running forever, the results stored so far kept)."""
+    import os
+
+    rq_env(batch_target_seconds=0.01, batch_min_seconds=0.002, max_batch_starts=2)
+    owner = get_settings().local_owner
+    with db.session_factory(sqlite_url)() as s:
+        study = execution.create_study(s, owner, definition())
+        sid = study.id
+        cases = list(s.execute(select(Case.id, Case.batch, Case.T_eq, Case.w_s, Case.period_s,
+                                      Case.amplitude_gal)
+                               .where(Case.study_id == sid).order_by(Case.idx)))  # fmt: skip
+    assert max(c.batch for c in cases) >= 3
+    poison = cases[len(cases) // 2 + 3]  # one case of a middle batch
+    key = (poison.T_eq, poison.w_s, poison.period_s, poison.amplitude_gal)
+    real = wb.compute_case
+
+    def dies(defn, c, records=None, record=False):  # type: ignore[no-untyped-def]
+        if (c.T_eq, c.w_s, c.period_s, c.amplitude_gal) == key:
+            os._exit(137)  # as a SIGKILL: no exception, no clean-up
+        return real(defn, c, records, record)
+
+    monkeypatch.setattr(wb, "compute_case", dies)
+    with pytest.raises(wb.BatchError, match=f"batch {poison.batch} was started 2 times"):
+        local.run_local(sid, workers=2, db_url=sqlite_url)
+    with db.session_factory(sqlite_url)() as s:
+        st = s.get(Study, sid)
+        stored = s.scalar(select(func.count()).where(ResultRow.study_id == sid))
+        culprit = s.scalar(
+            select(func.count())
+            .select_from(ResultRow)
+            .join(Case, Case.id == ResultRow.case_id)
+            .where(Case.study_id == sid, Case.batch == poison.batch)
+        )
+    assert st.status == "failed" and f"batch {poison.batch} was started" in st.error
+    assert culprit == 0 and stored == st.n_results < st.n_cases
+    # resumed without the fault, the study completes: nothing stored is lost or duplicated
+    monkeypatch.setattr(wb, "compute_case", real)
+    rq_env(batch_target_seconds=0.01, batch_min_seconds=0.002, max_batch_starts=3)
+    rep = local.run_local(sid, workers=2, db_url=sqlite_url)
+    assert rep.status == "done" and rep.n_computed == st.n_cases - stored
 
 
 def _detailed_available() -> bool:

@@ -19,12 +19,12 @@ from dataclasses import dataclass
 from functools import lru_cache
 from typing import Any, cast
 
-from sqlalchemy import Table, func, select, update
+from sqlalchemy import Table, delete, func, select, update
 from sqlalchemy.orm import Session
 
 from service.expansion import CaseCoords
-from service.models import Case, MotionRow, ResultRow, Study, utcnow
-from service.settings import railquake_version
+from service.models import BatchStart, Case, MotionRow, ResultRow, Study, utcnow
+from service.settings import get_settings, railquake_version
 from service.study_schema import StudyDefinition
 
 
@@ -602,6 +602,36 @@ def add_results(session: Session, study_id: int, n: int) -> tuple[int, int]:
     return int(row[0]), int(row[1])
 
 
+def count_start(session: Session, study_id: int, batch: int) -> int:
+    """Count one more start of ``batch`` (in the caller's transaction); return the starts
+    without a finish so far, this one included (see service.models.BatchStart)."""
+    name = session.get_bind().dialect.name
+    now = utcnow()
+    if name in ("postgresql", "sqlite"):
+        from sqlalchemy.dialects import postgresql, sqlite
+
+        dialect_insert: Any = postgresql.insert if name == "postgresql" else sqlite.insert
+        upsert = (
+            dialect_insert(BatchStart)
+            .values(study_id=study_id, batch=batch, starts=1, last_started_at=now)
+            .on_conflict_do_update(
+                index_elements=["study_id", "batch"],
+                set_={"starts": BatchStart.starts + 1, "last_started_at": now},
+            )
+            .returning(BatchStart.starts)
+        )
+        return int(session.execute(upsert).scalar_one())
+    row = session.get(BatchStart, (study_id, batch), with_for_update=True)
+    if row is None:
+        session.add(BatchStart(study_id=study_id, batch=batch, starts=1, last_started_at=now))
+        session.flush()
+        return 1
+    row.starts += 1
+    row.last_started_at = now
+    session.flush()
+    return int(row.starts)
+
+
 def _fail_study(session_factory: Callable[[], Session], study_id: int, message: str) -> None:
     with session_factory() as s, s.begin():
         s.execute(
@@ -711,6 +741,24 @@ def run_batch(
                 .values(status="running", started_at=func.coalesce(Study.started_at, utcnow()))
                 .execution_options(synchronize_session=False)
             )
+        if rows:  # committed before computing: a start that kills its process stays counted
+            starts = count_start(s, study_id, batch)
+            limit = get_settings().max_batch_starts
+            if starts > limit:
+                mismatch = (
+                    f"batch {batch} was started {starts - 1} times without finishing: it kills "
+                    "the process that runs it (out of memory? a crash in native code?); the "
+                    f"results stored so far are kept ({study.n_results} of {study.n_cases}); "
+                    f"RAILQUAKE_MAX_BATCH_STARTS={limit}"
+                )
+                s.execute(
+                    update(Study)
+                    .where(Study.id == study_id, Study.status.in_(("queued", "running")))
+                    .values(status="failed", error=mismatch, finished_at=utcnow())
+                    .execution_options(synchronize_session=False)
+                )
+    if mismatch:  # raised after the block, so that the failed status is committed
+        raise BatchError(f"study {study_id}: {mismatch}")
     report.n_cases = len(rows)
 
     def _record(mid: int) -> Any:
@@ -759,6 +807,12 @@ def run_batch(
             report.n_written = store_values(s, study_id, out)
         else:
             report.n_written = upsert_results(s, out)
+        if rows:  # finished: no longer a start without an end
+            s.execute(
+                delete(BatchStart)
+                .where(BatchStart.study_id == study_id, BatchStart.batch == batch)
+                .execution_options(synchronize_session=False)
+            )
         # our own update, if we wrote, holds the row: this is the count after our batch
         n_done, n_total = s.execute(
             select(Study.n_results, Study.n_cases).where(Study.id == study_id)

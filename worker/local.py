@@ -11,6 +11,7 @@ here) the batches not yet started are dropped and the running ones finish.
 
 from __future__ import annotations
 
+import functools
 import gc
 import multiprocessing
 import os
@@ -19,8 +20,10 @@ import sys
 import time
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 
+from sqlalchemy import select
 from sqlalchemy.exc import OperationalError
 
 from worker.batch import BatchReport, prepare_batches, run_batch
@@ -102,6 +105,109 @@ def _set_cancelled(db_url: str | None, study_id: int) -> None:
         )
 
 
+def _pool_pass(
+    study_id: int,
+    db_url: str | None,
+    expected_hash: str,
+    report: LocalReport,
+    account: Callable[[BatchReport], None],
+    batches: list[int],
+    workers: int,
+) -> list[int]:
+    """Run ``batches`` in a fresh pool of ``workers`` processes; return the batches left
+    unfinished because a process of the pool died (the pool is then broken: every batch not
+    accounted for is returned), [] when every batch ran or the study was cancelled."""
+    ctx = multiprocessing.get_context("fork" if sys.platform.startswith("linux") else "spawn")
+    pool = ProcessPoolExecutor(
+        max_workers=min(workers, len(batches)), mp_context=ctx, initializer=_child_init
+    )
+    futures: dict[Future[BatchReport], tuple[int, int]] = {}
+    try:
+        for b in batches:
+            futures[pool.submit(run_batch, study_id, b, db_url, expected_hash)] = (b, 0)
+        last_poll = time.perf_counter()
+        while futures:
+            finished, _ = wait(list(futures), timeout=POLL_S, return_when=FIRST_COMPLETED)
+            for f in finished:
+                b, tries = futures.pop(f)
+                try:
+                    account(f.result())
+                except BrokenProcessPool:
+                    return sorted([b] + [fb for fb, _ in futures.values()])
+                except OperationalError:
+                    if tries >= MAX_RETRIES:
+                        raise
+                    time.sleep(0.2 * (tries + 1))
+                    nf = pool.submit(run_batch, study_id, b, db_url, expected_hash)
+                    futures[nf] = (b, tries + 1)
+            if time.perf_counter() - last_poll >= POLL_S:
+                last_poll = time.perf_counter()
+                if _counts(db_url, study_id)[0] == "cancelled":
+                    report.cancelled = True
+                    for f in list(futures):
+                        if f.cancel():
+                            futures.pop(f)
+        return []
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _run_surviving_crashes(
+    run: Callable[[list[int], int], list[int]],
+    batches: list[int],
+    workers: int,
+    study_id: int,
+    db_url: str | None,
+) -> None:
+    """Run ``batches`` with ``run`` (:func:`_pool_pass`), surviving processes that die.
+
+    When a process dies (killed by the OS for memory, a crash in native code) the pool breaks
+    and every running batch is lost, not only the culprit. The batches that were running are
+    those with an unfinished start in ``batch_starts``: each is rerun alone in a pool of one,
+    so that a batch that kills its process is the only one charged with it (after
+    ``max_batch_starts`` starts it fails the study with a message naming it), then the others
+    resume in parallel. The results stored before the crash are kept.
+    """
+    from service.db import session_factory
+    from service.models import BatchStart
+    from service.settings import get_settings
+
+    limit = get_settings().max_batch_starts
+    todo = list(batches)
+    for _ in range(limit * (len(batches) + 1) + 1):  # every pass charges a start to a batch
+        left = run(todo, workers)
+        if not left or _counts(db_url, study_id)[0] != "running":
+            return
+        with session_factory(db_url)() as s:
+            started = set(
+                s.scalars(select(BatchStart.batch).where(BatchStart.study_id == study_id))
+            )
+        suspects = [b for b in left if b in started]
+        for b in suspects:
+            while run([b], 1) and _counts(db_url, study_id)[0] == "running":
+                pass  # died again: its start count grows until the limit fails the study
+            if _counts(db_url, study_id)[0] != "running":
+                return
+        todo = [b for b in left if b not in started]
+        if not todo:
+            return
+    _fail(db_url, study_id, "worker processes kept dying; the results stored so far are kept")
+
+
+def _fail(db_url: str | None, study_id: int, message: str) -> None:
+    from sqlalchemy import update
+
+    from service.db import session_factory
+    from service.models import Study, utcnow
+
+    with session_factory(db_url)() as s, s.begin():
+        s.execute(
+            update(Study)
+            .where(Study.id == study_id, Study.status.in_(("queued", "running")))
+            .values(status="failed", error=message, finished_at=utcnow())
+        )
+
+
 def run_local(
     study_id: int,
     workers: int | None = None,
@@ -117,7 +223,7 @@ def run_local(
     ``report.status``. KeyboardInterrupt cancels the study, then propagates.
     """
     from service.db import session_factory
-    from service.execution import pending_batches
+    from service.execution import pending_batches, requeue
     from service.models import Study
     from service.settings import get_settings
 
@@ -131,10 +237,7 @@ def run_local(
         if study is None:
             raise LookupError(f"study {study_id}: not found")
         expected_hash = study.definition_hash
-        if study.status in ("cancelled", "failed"):
-            study.status = "queued"
-            study.error = None
-            study.finished_at = None
+        requeue(s, study)
         study.executor = "local"
         s.commit()
         batches = pending_batches(s, study_id)
@@ -172,45 +275,15 @@ def run_local(
         # permanent generation: their garbage collections neither scan them nor write to their
         # pages (no copy-on-write of the parent's heap); undone when the pool is shut down
         gc.freeze()
-        ctx = multiprocessing.get_context("fork" if sys.platform.startswith("linux") else "spawn")
-        pool = ProcessPoolExecutor(
-            max_workers=min(n_workers, len(batches)), mp_context=ctx, initializer=_child_init
-        )
-        futures: dict[Future[BatchReport], tuple[int, int]] = {}
         try:
-            for b in batches:
-                futures[pool.submit(run_batch, study_id, b, db_url, expected_hash)] = (b, 0)
-            last_poll = time.perf_counter()
-            while futures:
-                finished, _ = wait(list(futures), timeout=POLL_S, return_when=FIRST_COMPLETED)
-                for f in finished:
-                    b, tries = futures.pop(f)
-                    try:
-                        account(f.result())
-                    except OperationalError:
-                        if tries >= MAX_RETRIES:
-                            raise
-                        time.sleep(0.2 * (tries + 1))
-                        nf = pool.submit(run_batch, study_id, b, db_url, expected_hash)
-                        futures[nf] = (b, tries + 1)
-                if time.perf_counter() - last_poll >= POLL_S:
-                    last_poll = time.perf_counter()
-                    if _counts(db_url, study_id)[0] == "cancelled":
-                        report.cancelled = True
-                        for f in list(futures):
-                            if f.cancel():
-                                futures.pop(f)
+            run = functools.partial(_pool_pass, study_id, db_url, expected_hash, report, account)
+            _run_surviving_crashes(run, batches, n_workers, study_id, db_url)
         except KeyboardInterrupt:
             _set_cancelled(db_url, study_id)
             report.cancelled = True
-            pool.shutdown(wait=True, cancel_futures=True)
-            raise
-        except BaseException:
-            pool.shutdown(wait=True, cancel_futures=True)
             raise
         finally:
             gc.unfreeze()
-        pool.shutdown(wait=True)
     status, done, n_cases, _ = _counts(db_url, study_id)
     report.status = status
     report.cancelled = report.cancelled or status == "cancelled"
