@@ -9,6 +9,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -72,27 +73,39 @@ def wait_for(cond, timeout: float, what: str) -> None:  # type: ignore[no-untype
         time.sleep(0.1)
 
 
-def test_celery_worker_killed_mid_study(pg_url, redis_url, celery_queue, rq_env, tmp_path):
+def worker_env(
+    rq_env: Callable[..., None],
+    pg_url: str,
+    redis_url: str,
+    queue: str,
+    tmp_path: Path,
+    visibility_s: float = 600.0,
+    **extra: str,
+) -> dict[str, str]:
+    """Settings for this process (``rq_env``) and the environment of a worker process: the
+    test's database, broker and queue, small batches, and no source fingerprint (other engineers
+    edit solver/ in this shared tree while the tests run: without it, a worker started later
+    would rightly refuse the study as another code version). ``extra``: more RAILQUAKE_ vars."""
     rq_env(
-        database_url=pg_url,
-        broker_url=redis_url,
-        celery_queue=celery_queue,
-        broker_visibility_timeout=VISIBILITY_S,
-        batch_target_seconds=0.06,
-        batch_min_seconds=0.04,
-        # other engineers edit solver/ in this shared tree while the test runs: without this, a
-        # worker started later would (rightly) refuse the study as another code version
-        code_fingerprint="false",
-    )
+        database_url=pg_url, broker_url=redis_url, celery_queue=queue,
+        broker_visibility_timeout=visibility_s, batch_target_seconds=0.06,
+        batch_min_seconds=0.04, code_fingerprint="false",
+    )  # fmt: skip
     env = {k: v for k, v in os.environ.items() if not k.startswith("RAILQUAKE_")}
     env.update(
         RAILQUAKE_DATABASE_URL=pg_url,
         RAILQUAKE_BROKER_URL=redis_url,
-        RAILQUAKE_CELERY_QUEUE=celery_queue,
-        RAILQUAKE_BROKER_VISIBILITY_TIMEOUT=str(VISIBILITY_S),
+        RAILQUAKE_CELERY_QUEUE=queue,
+        RAILQUAKE_BROKER_VISIBILITY_TIMEOUT=str(visibility_s),
         RAILQUAKE_DATA_DIR=str(tmp_path / "data"),
         RAILQUAKE_CODE_FINGERPRINT="false",
     )
+    env.update({f"RAILQUAKE_{k.upper()}": v for k, v in extra.items()})
+    return env
+
+
+def test_celery_worker_killed_mid_study(pg_url, redis_url, celery_queue, rq_env, tmp_path):
+    env = worker_env(rq_env, pg_url, redis_url, celery_queue, tmp_path, VISIBILITY_S)
     log = tmp_path / "worker.log"
     defn = parse_definition(DEFN)
     with db.session_factory(pg_url)() as s:
@@ -199,19 +212,7 @@ def test_cli_study_run_through_celery(pg_url, redis_url, celery_queue, rq_env, t
 def test_pool_process_killed_batch_is_requeued(pg_url, redis_url, celery_queue, rq_env, tmp_path):
     """SIGKILL of the pool process running a batch (the worker's main process survives):
     reject_on_worker_lost requeues the batch at once, with no visibility timeout to wait for."""
-    rq_env(
-        database_url=pg_url, broker_url=redis_url, celery_queue=celery_queue,
-        batch_target_seconds=0.06, batch_min_seconds=0.04, code_fingerprint="false",
-    )  # fmt: skip
-    env = {k: v for k, v in os.environ.items() if not k.startswith("RAILQUAKE_")}
-    env.update(
-        RAILQUAKE_DATABASE_URL=pg_url,
-        RAILQUAKE_BROKER_URL=redis_url,
-        RAILQUAKE_CELERY_QUEUE=celery_queue,
-        RAILQUAKE_BROKER_VISIBILITY_TIMEOUT="600",
-        RAILQUAKE_DATA_DIR=str(tmp_path / "data"),
-        RAILQUAKE_CODE_FINGERPRINT="false",
-    )
+    env = worker_env(rq_env, pg_url, redis_url, celery_queue, tmp_path)
     with db.session_factory(pg_url)() as s:
         study = execution.create_study(s, "celery-child", parse_definition(DEFN))
         sid, n = study.id, study.n_cases
@@ -251,20 +252,7 @@ def test_batch_that_kills_every_pool_process_fails_the_study(
     requeued by reject_on_worker_lost; without a bound it would be forever. After
     max_batch_starts starts it fails the study with a message naming it, and is acknowledged:
     the queue is left empty and the worker alive."""
-    rq_env(
-        database_url=pg_url, broker_url=redis_url, celery_queue=celery_queue,
-        batch_target_seconds=0.06, batch_min_seconds=0.04, code_fingerprint="false",
-    )  # fmt: skip
-    env = {k: v for k, v in os.environ.items() if not k.startswith("RAILQUAKE_")}
-    env.update(
-        RAILQUAKE_DATABASE_URL=pg_url,
-        RAILQUAKE_BROKER_URL=redis_url,
-        RAILQUAKE_CELERY_QUEUE=celery_queue,
-        RAILQUAKE_BROKER_VISIBILITY_TIMEOUT="600",
-        RAILQUAKE_DATA_DIR=str(tmp_path / "data"),
-        RAILQUAKE_CODE_FINGERPRINT="false",
-        RAILQUAKE_MAX_BATCH_STARTS="2",
-    )
+    env = worker_env(rq_env, pg_url, redis_url, celery_queue, tmp_path, max_batch_starts="2")
     with db.session_factory(pg_url)() as s:
         study = execution.create_study(s, "celery-poison", parse_definition(DEFN))
         sid = study.id
