@@ -221,6 +221,31 @@ def submit_study(
     return study
 
 
+def resume_study(
+    session: Session,
+    owner: str,
+    study_id: int,
+    broker_url: str | None = None,
+    db_url: str | None = None,
+) -> Study:
+    """Compute the missing cases of study ``study_id`` (cancelled, failed or interrupted): on
+    Celery when a broker is configured (argument or settings), else in a local process pool in
+    a background thread. A done study is left as it is. The stored results are kept; a study
+    still running elsewhere would get its pending batches twice (harmless: idempotent writes).
+    Raises :class:`NotFound`, or RuntimeError when the broker is unreachable."""
+    study = get_owned_study(session, owner, study_id)
+    if study.status == "done":
+        return study
+    url = broker_url or get_settings().broker_url
+    if url:
+        dispatch_celery(session, study, url)  # checks the broker first, then requeues
+    else:
+        requeue(session, study)
+        session.commit()
+        start_local_background(study.id, workers=get_settings().local_workers, db_url=db_url)
+    return study
+
+
 def run_local(
     study_id: int,
     workers: int | None = None,

@@ -479,6 +479,25 @@ def test_cancel_and_delete(alice: httpx.Client) -> None:
     assert alice.delete(f"/studies/{sid}").status_code == 404
 
 
+def test_resume_a_cancelled_study(alice: httpx.Client, bob: httpx.Client) -> None:
+    """Cancelled at once, resumed: the study completes with every case stored once; resuming
+    a done study answers it as it is; another owner's id is 404."""
+    r = alice.post("/studies", json={**STUDY, "name": "to-resume"})
+    assert r.status_code == 201, r.text
+    sid, n = r.json()["id"], r.json()["n_cases"]
+    assert alice.post(f"/studies/{sid}/cancel").json()["status"] == "cancelled"
+    assert bob.post(f"/studies/{sid}/resume").status_code == 404
+    r = alice.post(f"/studies/{sid}/resume")
+    assert r.status_code == 200 and r.json()["status"] in ("queued", "running", "done"), r.text
+    deadline = time.monotonic() + 60
+    while (info := alice.get(f"/studies/{sid}").json())["status"] != "done":
+        assert info["status"] in ("queued", "running") and time.monotonic() < deadline, info
+        time.sleep(0.2)
+    assert info["n_results"] == n
+    again = alice.post(f"/studies/{sid}/resume")
+    assert again.status_code == 200 and again.json()["status"] == "done"
+
+
 def test_dashboard_assets_are_served(api_stack) -> None:  # type: ignore[no-untyped-def]
     base = api_stack.base_url
     page = httpx.get(base + "/")

@@ -181,6 +181,31 @@ def cancel_study(
     return views.study_detail(queries.study_status(session, owner, study_id, with_definition=True))
 
 
+@router.post(
+    "/{study_id}/resume",
+    response_model=schemas.StudyDetail,
+    responses={**ERRORS_404, 503: {"description": "the broker does not answer"}},
+)
+def resume_study(
+    owner: CurrentOwner, session: SessionDep, settings: SettingsDep, study_id: StudyId
+) -> schemas.StudyDetail:
+    """Compute the missing cases of a cancelled, failed or interrupted study; the results
+    stored are kept (a done study is answered as it is)."""
+    from service import execution
+
+    try:
+        execution.resume_study(
+            session,
+            owner,
+            study_id,
+            broker_url=settings.broker_url,
+            db_url=settings.resolved_database_url,
+        )
+    except RuntimeError as exc:  # an unreachable broker
+        raise HTTPException(status.HTTP_503_SERVICE_UNAVAILABLE, detail=str(exc)) from None
+    return views.study_detail(queries.study_status(session, owner, study_id, with_definition=True))
+
+
 @router.delete("/{study_id}", status_code=status.HTTP_204_NO_CONTENT, responses=ERRORS_404)
 def delete_study(owner: CurrentOwner, session: SessionDep, study_id: StudyId) -> Response:
     """Delete a study with its cases and results (a queued or running study is cancelled
