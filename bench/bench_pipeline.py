@@ -67,6 +67,8 @@ STUDY: dict[str, Any] = {
     "suites": {"sine": {"periods": {"start": 0.2, "stop": 8.0, "count": 80},
                         "amplitudes_gal": [50, 200, 1000]}},
 }  # fmt: skip
+#: the Celery runs' databases (``--celery-db``) and their labels
+CELERY_DB = {"postgresql": "+ PostgreSQL", "sqlite": "+ SQLite"}
 WARM = {
     "name": "bench-warm-up",
     "structure": {"T_eq": [1.0], "w_s": [100]},
@@ -177,9 +179,12 @@ def _wait_done(url: str, sid: int, timeout: float) -> None:
 
 
 @contextmanager
-def celery_worker(workers: int, tmp: Path) -> Iterator[tuple[str, str, int]]:
-    """A fresh PostgreSQL database and one ``railquake worker -c workers`` on a fresh Redis
-    queue, warmed up; yields (database URL, broker URL, worker pid); drops both afterwards."""
+def celery_worker(
+    workers: int, tmp: Path, database: str = "postgresql"
+) -> Iterator[tuple[str, str, int]]:
+    """A fresh database (``database``: a PostgreSQL database, or a SQLite file) and one
+    ``railquake worker -c workers`` on a fresh Redis queue, warmed up; yields (database URL,
+    broker URL, worker pid); drops both afterwards."""
     from sqlalchemy import create_engine, text
     from sqlalchemy.engine import make_url
 
@@ -194,9 +199,12 @@ def celery_worker(workers: int, tmp: Path) -> Iterator[tuple[str, str, int]]:
     name = f"railquake_bench_{secrets.token_hex(4)}"
     queue = f"railquake-bench-{secrets.token_hex(4)}"
     admin = create_engine(admin_url, isolation_level="AUTOCOMMIT")
-    with admin.connect() as c:
-        c.execute(text(f'CREATE DATABASE "{name}"'))
-    url = make_url(admin_url).set(database=name).render_as_string(hide_password=False)
+    if database == "sqlite":
+        url = f"sqlite:///{tmp / f'{name}.db'}"
+    else:
+        with admin.connect() as c:
+            c.execute(text(f'CREATE DATABASE "{name}"'))
+        url = make_url(admin_url).set(database=name).render_as_string(hide_password=False)
     env = dict(os.environ)
     env.update(RAILQUAKE_DATABASE_URL=url, RAILQUAKE_BROKER_URL=broker,
                RAILQUAKE_CELERY_QUEUE=queue, RAILQUAKE_DATA_DIR=str(tmp / "celery"))  # fmt: skip
@@ -232,8 +240,9 @@ def celery_worker(workers: int, tmp: Path) -> Iterator[tuple[str, str, int]]:
         except subprocess.TimeoutExpired:
             os.killpg(proc.pid, signal.SIGKILL)
         db.dispose_engines()
-        with admin.connect() as c:
-            c.execute(text(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)'))
+        if database != "sqlite":
+            with admin.connect() as c:
+                c.execute(text(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)'))
         admin.dispose()
 
 
@@ -330,6 +339,14 @@ def main() -> None:
         help="structure grid: fine (26 T_eq x 9 w_s, default) or paper (6 x 9)",
     )
     ap.add_argument(
+        "--celery-db",
+        nargs="+",
+        choices=sorted(CELERY_DB),
+        default=["postgresql", "sqlite"],
+        help="the Celery runs' database(s): PostgreSQL (the deployment), SQLite (the executor "
+        "without a database server taking the workers' cores); default both",
+    )
+    ap.add_argument(
         "--repeats", type=int, default=3, help="runs of each kind, interleaved (default 3)"
     )
     args = ap.parse_args()
@@ -349,7 +366,8 @@ def main() -> None:
         print(f"railquake pipeline benchmark: Table 1 sine suite, simplified model, {args.grid} "
               f"grid; {os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f}; batch target "
               f"{st.batch_target_seconds} s")  # fmt: skip
-        runs: dict[str, list[dict[str, float]]] = {"local1": [], "local2": [], "celery": []}
+        runs: dict[str, list[dict[str, float]]] = {"local1": [], "local2": []}
+        runs.update({f"celery-{d}": [] for d in args.celery_db})
         scaling: list[float] = []
         bound: list[float] = []
         if not args.only_celery:
@@ -364,19 +382,20 @@ def main() -> None:
                 bound.append(solver_only_scaling())
                 print(f"local scaling 2 vs 1 processes: {scaling[-1]:.2f}x; bare solver in 2 "
                       f"independent processes vs 1: {bound[-1]:.2f}x", flush=True)  # fmt: skip
-        if not args.no_celery:
-            with celery_worker(2, tmp) as (url, broker, pid):
+        for database in args.celery_db if not args.no_celery else ():
+            key, label = f"celery-{database}", f"celery {CELERY_DB[database]}, 2 procs"
+            with celery_worker(2, tmp, database) as (url, broker, pid):
                 for _ in range(args.repeats):
-                    runs["celery"].append(run_celery(url, broker, pid, 2))
-                    m = runs["celery"][-1]
-                    print(_line("celery, 2 worker processes", m), flush=True)
+                    runs[key].append(run_celery(url, broker, pid, 2))
+                    m = runs[key][-1]
+                    print(_line(label, m), flush=True)
                     share = 100 * m["server_cpu_s"] / (2 * m["wall_s"])
                     print(f"    PostgreSQL + Redis server CPU {m['server_cpu_s']:.2f} s = "
                           f"{share:.1f} % of wall x procs (here they share the 2 cores with "
                           "the workers)", flush=True)  # fmt: skip
         print(f"\nmedians of {args.repeats} runs:")
-        labels = {"local1": "local, 1 process", "local2": "local, 2 processes",
-                  "celery": "celery, 2 worker processes"}  # fmt: skip
+        labels = {"local1": "local, 1 process", "local2": "local, 2 processes"}
+        labels.update({f"celery-{d}": f"celery {CELERY_DB[d]}, 2 procs" for d in CELERY_DB})
         for key, ms in runs.items():
             if ms:
                 print(
