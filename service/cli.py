@@ -183,7 +183,9 @@ def study_run(
     _follow(sid, n, url, n_workers, detach)
 
 
-def _follow(sid: int, n: int, url: str | None, n_workers: int, detach: bool) -> None:
+def _follow(
+    sid: int, n: int, url: str | None, n_workers: int, detach: bool, interrupted: bool = False
+) -> None:
     """Run study ``sid`` locally (no broker) or follow it on Celery, with a progress bar; print
     its final state; exit 1 unless it is done."""
     from service import execution, queries
@@ -211,7 +213,10 @@ def _follow(sid: int, n: int, url: str | None, n_workers: int, detach: bool) -> 
         else:
             try:
                 execution.run_local(
-                    sid, workers=n_workers, on_progress=lambda k, _n: bar.update(task, completed=k)
+                    sid,
+                    workers=n_workers,
+                    on_progress=lambda k, _n: bar.update(task, completed=k),
+                    interrupted=interrupted,
                 )
             except KeyboardInterrupt:
                 bar.stop()
@@ -265,15 +270,23 @@ def study_resume(
             f"study {study_id} '{info.name}': {info.status}, "
             f"{info.n_cases - info.n_results} of {info.n_cases} cases missing"
         )
+        interrupted = info.status in ("queued", "running")
+        if interrupted:
+            typer.echo(
+                f"study {study_id} is {info.status}: taken for an interrupted run (if it is still "
+                "running elsewhere, its pending batches run twice; harmless, results are stored "
+                "once)",
+                err=True,
+            )
         if url:
             from worker.celery_app import check_broker
 
             check_broker(url)
             n_sent = execution.dispatch_celery(
-                s, execution.get_owned_study(s, _owner(), study_id), url
+                s, execution.get_owned_study(s, _owner(), study_id), url, interrupted
             )
             typer.echo(f"{n_sent} batches dispatched to Celery at {url} (queue {st.celery_queue})")
-    _follow(study_id, info.n_cases, url, n_workers, detach)
+    _follow(study_id, info.n_cases, url, n_workers, detach, interrupted)
 
 
 @study_app.command("status")

@@ -14,6 +14,7 @@ import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 from sqlalchemy import Engine, create_engine, event
 from sqlalchemy.engine import make_url
@@ -183,11 +184,18 @@ def _migrate(direction: str, url: str | None, revision: str, engine: Engine | No
     try:
         cfg = _alembic_config(url)
         with engine.connect() as conn:
-            if sqlite:  # outside a transaction, where the pragma takes effect
-                conn.exec_driver_sql("PRAGMA foreign_keys=OFF")
+            raw: Any = conn.connection.driver_connection
+            if sqlite:
+                conn.exec_driver_sql("PRAGMA foreign_keys=OFF")  # outside a transaction
                 conn.commit()
+                # the driver opens transactions only before data statements, so DDL would
+                # commit on its own: transactions are begun explicitly for the migration, which
+                # then commits or rolls back as a whole (SQLAlchemy's pysqlite recipe)
+                isolation, raw.isolation_level = raw.isolation_level, None
             try:
                 with conn.begin():
+                    if sqlite:
+                        conn.exec_driver_sql("BEGIN")
                     cfg.attributes["connection"] = conn
                     getattr(command, direction)(cfg, revision)
                     if sqlite:
@@ -196,6 +204,7 @@ def _migrate(direction: str, url: str | None, revision: str, engine: Engine | No
                             raise RuntimeError(f"migration broke {len(bad)} references: {bad[:3]}")
             finally:
                 if sqlite:
+                    raw.isolation_level = isolation
                     conn.exec_driver_sql("PRAGMA foreign_keys=ON")
                     conn.commit()
         return current_revision(engine) or ""

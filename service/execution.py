@@ -158,18 +158,33 @@ def pending_batches(session: Session, study_id: int) -> list[int]:
     )
 
 
-def requeue(session: Session, study: Study) -> None:
+class StudyBusy(ValueError):
+    """The study is queued or running: resuming it would run its pending batches twice."""
+
+
+def requeue(session: Session, study: Study, interrupted: bool = False) -> None:
     """Make a cancelled or failed study runnable again (the caller commits): queued, its error
     cleared and its batches' start counts forgotten (resuming is a decision to try again; the
-    stored results are kept and only the missing cases will be computed)."""
-    if study.status in ("cancelled", "failed"):
+    stored results are kept and only the missing cases will be computed). ``interrupted``: a
+    queued or running study is taken for one whose executor died (a local run killed) and is
+    requeued too. A study whose every case has a result (its last batches finished after a
+    cancel) becomes done instead."""
+    resumable = ("cancelled", "failed") + (("queued", "running") if interrupted else ())
+    if study.status not in resumable:
+        return
+    session.execute(delete(BatchStart).where(BatchStart.study_id == study.id))
+    study.error = None
+    if study.n_results >= study.n_cases:
+        study.status = "done"
+        study.finished_at = study.finished_at or utcnow()
+    else:
         study.status = "queued"
-        study.error = None
         study.finished_at = None
-        session.execute(delete(BatchStart).where(BatchStart.study_id == study.id))
 
 
-def dispatch_celery(session: Session, study: Study, broker_url: str | None = None) -> int:
+def dispatch_celery(
+    session: Session, study: Study, broker_url: str | None = None, interrupted: bool = False
+) -> int:
     """Send one Celery task per pending batch of ``study``; return the number sent.
 
     Raises RuntimeError when the broker is unreachable (checked first; a failure half-way marks
@@ -181,7 +196,7 @@ def dispatch_celery(session: Session, study: Study, broker_url: str | None = Non
     check_broker(broker_url)
     batches = pending_batches(session, study.id)
     study.executor = "celery"
-    requeue(session, study)
+    requeue(session, study, interrupted)
     session.commit()
     queue = get_settings().celery_queue
     try:
@@ -228,21 +243,27 @@ def resume_study(
     broker_url: str | None = None,
     db_url: str | None = None,
 ) -> Study:
-    """Compute the missing cases of study ``study_id`` (cancelled, failed or interrupted): on
-    Celery when a broker is configured (argument or settings), else in a local process pool in
-    a background thread. A done study is left as it is. The stored results are kept; a study
-    still running elsewhere would get its pending batches twice (harmless: idempotent writes).
-    Raises :class:`NotFound`, or RuntimeError when the broker is unreachable."""
+    """Compute the missing cases of a cancelled or failed study ``study_id``: on Celery when a
+    broker is configured (argument or settings), else in a local process pool in a background
+    thread. A done study is left as it is; the stored results are kept. Raises
+    :class:`NotFound`, :class:`StudyBusy` for a queued or running study (its batches would run
+    twice and count starts twice), or RuntimeError when the broker is unreachable."""
     study = get_owned_study(session, owner, study_id)
     if study.status == "done":
         return study
+    if study.status in ("queued", "running"):
+        raise StudyBusy(
+            f"study {study_id} is {study.status}: its batches are on their way; cancel it "
+            "first to resume it"
+        )
     url = broker_url or get_settings().broker_url
     if url:
         dispatch_celery(session, study, url)  # checks the broker first, then requeues
     else:
         requeue(session, study)
         session.commit()
-        start_local_background(study.id, workers=get_settings().local_workers, db_url=db_url)
+        if study.status != "done":
+            start_local_background(study.id, workers=get_settings().local_workers, db_url=db_url)
     return study
 
 
@@ -252,11 +273,19 @@ def run_local(
     db_url: str | None = None,
     on_progress: Callable[[int, int], None] | None = None,
     inline: bool = False,
+    interrupted: bool = False,
 ) -> Any:
     """Run the pending batches of a study in a local process pool (worker.local.run_local)."""
     from worker.local import run_local as _run
 
-    return _run(study_id, workers=workers, db_url=db_url, on_progress=on_progress, inline=inline)
+    return _run(
+        study_id,
+        workers=workers,
+        db_url=db_url,
+        on_progress=on_progress,
+        inline=inline,
+        interrupted=interrupted,
+    )
 
 
 def start_local_background(

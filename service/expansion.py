@@ -189,8 +189,9 @@ def make_batches(
     """Batch number of each case: consecutive cases in batches of the estimated compute given by
     :func:`batch_sizes` (each boundary within one case of it).
 
-    ``costs`` in s; ``workers`` is the parallelism the study should be able to use. The number
-    of batches is raised, into equal ones, if a batch would exceed ``batch_max_cases`` cases.
+    ``costs`` in s; ``workers`` is the parallelism the study should be able to use. A batch
+    also ends when it holds ``batch_max_cases`` cases (many cheap cases); the batches are
+    numbered 0, 1, … in order, none empty (a boundary that no case crosses is skipped).
     """
     st = settings or get_settings()
     n = len(costs)
@@ -198,18 +199,20 @@ def make_batches(
         return []
     total = float(sum(costs))
     sizes = batch_sizes(total, workers, st)
-    if len(sizes) < -(-n // st.batch_max_cases):
-        k = min(n, -(-n // st.batch_max_cases))
-        sizes = [total / k] * k
     k = min(n, len(sizes))
     ends = list(itertools.accumulate(sizes[:k]))
+    cap = st.batch_max_cases
     out: list[int] = []
     acc = 0.0
-    j = 0
+    j = 0  # the cost share the case falls in
+    number, share, in_batch = -1, -1, cap  # the current batch, its share, its cases
     for c in costs:
         while j < k - 1 and acc >= ends[j] * (1.0 - 1e-12):
             j += 1
-        out.append(j)
+        if j != share or in_batch >= cap:
+            number, share, in_batch = number + 1, j, 0
+        out.append(number)
+        in_batch += 1
         acc += c
     return out
 

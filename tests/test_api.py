@@ -488,6 +488,8 @@ def test_resume_a_cancelled_study(alice: httpx.Client, bob: httpx.Client) -> Non
     assert alice.post(f"/studies/{sid}/cancel").json()["status"] == "cancelled"
     assert bob.post(f"/studies/{sid}/resume").status_code == 404
     r = alice.post(f"/studies/{sid}/resume")
+    if r.json()["status"] in ("queued", "running"):  # a second resume would run it twice
+        assert alice.post(f"/studies/{sid}/resume").status_code == 409
     assert r.status_code == 200 and r.json()["status"] in ("queued", "running", "done"), r.text
     deadline = time.monotonic() + 60
     while (info := alice.get(f"/studies/{sid}").json())["status"] != "done":

@@ -73,6 +73,25 @@ def test_migration_round_trip_keeps_case_states(db_url):
         engine.dispose()
 
 
+def test_a_failing_migration_leaves_nothing_behind(db_url, monkeypatch):
+    """A migration is one transaction on both databases, DDL included (SQLite's driver would
+    commit a CREATE TABLE on its own): one that fails half-way leaves no table and the schema at
+    its revision, so that it can simply be run again."""
+    from alembic import command
+    from sqlalchemy import text
+
+    def half_way(cfg, revision):  # type: ignore[no-untyped-def]
+        cfg.attributes["connection"].execute(text("CREATE TABLE half_done (x INTEGER)"))
+        raise RuntimeError("failed half-way")
+
+    monkeypatch.setattr(command, "upgrade", half_way)
+    with pytest.raises(RuntimeError, match="half-way"):
+        db.upgrade(db_url)
+    engine = db.get_engine(db_url)
+    assert "half_done" not in inspect(engine).get_table_names()
+    assert db.current_revision(engine) == db.head_revision()
+
+
 def test_migrations_match_the_models(db_url):
     """The schema the migrations build is the one the models declare (Alembic's autogenerate
     comparison finds nothing to change)."""
@@ -177,6 +196,60 @@ def test_upsert_with_conflicts_stores_only_the_missing_rows(db_url):
         q = select(ResultRow.case_id, ResultRow.max_disp_m).where(ResultRow.study_id == sid)
         stored = dict(s.execute(q).all())
     assert stored == {ids[0]: 1.0, ids[1]: 1.0, ids[2]: 2.0, ids[3]: 2.0, ids[4]: 3.0, ids[5]: 3.0}
+
+
+def test_a_cancelled_study_with_every_result_is_done_when_resumed(db_url):
+    """Cancelled while its last batches ran to the end: every case has its result but the
+    cancel kept the study from being marked done; resuming finds nothing to run and marks it."""
+    with db.session_factory(db_url)() as s:
+        study = execution.create_study(s, "u6", small())
+        sid, n = study.id, study.n_cases
+    for b in range(study.n_batches):
+        wb.run_batch(sid, b, db_url)
+    with db.session_factory(db_url)() as s, s.begin():
+        s.execute(update(Study).where(Study.id == sid).values(status="cancelled"))
+    rep = execution.run_local(sid, workers=1, db_url=db_url)
+    assert rep.status == "done" and rep.n_computed == 0
+    with db.session_factory(db_url)() as s:
+        assert s.get(Study, sid).n_results == n
+
+
+def test_a_python_exception_does_not_count_as_a_start(db_url, monkeypatch):
+    """A batch that fails with a transient database error (retried) is not charged with a
+    start as a process that died would be; its next run finishes and clears its start row."""
+    from sqlalchemy.exc import OperationalError
+
+    from service.models import BatchStart
+
+    with db.session_factory(db_url)() as s:
+        study = execution.create_study(s, "u7", small())
+        sid = study.id
+    real = wb.store_values
+
+    def flaky(*args, **kwargs):  # type: ignore[no-untyped-def]
+        raise OperationalError("INSERT", {}, Exception("database is locked"))
+
+    monkeypatch.setattr(wb, "store_values", flaky)
+    with pytest.raises(OperationalError):
+        wb.run_batch(sid, 0, db_url)
+    with db.session_factory(db_url)() as s:
+        row = s.get(BatchStart, (sid, 0))
+        assert row is not None and row.starts == 0
+    monkeypatch.setattr(wb, "store_values", real)
+    assert wb.run_batch(sid, 0, db_url).n_written > 0
+    with db.session_factory(db_url)() as s:
+        assert s.get(BatchStart, (sid, 0)) is None
+
+
+def test_database_errors_of_the_copy_are_sqlalchemy_errors(pg_url):
+    """PostgreSQL's COPY goes through the driver's cursor: its errors still reach the callers
+    as SQLAlchemy's (OperationalError is what the executors retry), here an IntegrityError
+    for a result whose case does not exist."""
+    with db.session_factory(pg_url)() as s:
+        study = execution.create_study(s, "u8", small())
+        with pytest.raises(IntegrityError):
+            wb.upsert_results(s, [wb.result_row(2_000_000_000, study.id, _FakeResult(1.0), 0.0)])
+        s.rollback()
 
 
 def test_rerun_of_partial_batch_fills_only_missing(db_url):

@@ -138,6 +138,22 @@ def test_batches_reach_the_target():
     assert expansion.case_cost(d, c._replace(model="detailed"), st) > expansion.case_cost(d, c, st)
 
 
+def test_batches_are_dense_and_bounded_in_cases():
+    """Edge cases: a few expensive cases among many cheap ones (the cheap ones must not pile
+    into one batch past batch_max_cases), all-zero costs, one case; batch numbers 0..k-1 with
+    no empty one."""
+    st = Settings(batch_target_seconds=1.0, batch_min_seconds=0.6, batch_max_cases=5000)
+    for costs in ([5.0] * 3 + [1e-5] * 20_000, [1e-5] * 20_000, [0.0] * 7, [3.0], [0.0, 2.0]):
+        batches = expansion.make_batches(costs, workers=2, settings=st)
+        assert len(batches) == len(costs) and batches == sorted(batches)
+        counts: dict[int, int] = {}
+        for b in batches:
+            counts[b] = counts.get(b, 0) + 1
+        assert sorted(counts) == list(range(len(counts))), costs[:4]  # dense
+        assert max(counts.values()) <= 5000
+        assert expansion.n_batches(batches) == len(counts)
+
+
 def test_tapered_batches_shorten_the_wait_for_the_last_worker():
     """Batches whose run times scatter by ±30 % (a shared machine), taken by 2 workers as they
     become free: the tapered sizes leave the first worker to finish waiting for the other about

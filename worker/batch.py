@@ -492,34 +492,44 @@ def _copy_insert(session: Session, params: list[tuple[Any, ...]]) -> int:
     ``COPY`` fail with a unique violation; the savepoint is then rolled back and the tuples go
     through a temporary staging table and one ``INSERT ... SELECT ... ON CONFLICT (case_id) DO
     NOTHING``, which stores only the missing ones (idempotent as the plain insert)."""
+    import psycopg
     from psycopg import errors
+    from sqlalchemy.exc import DBAPIError
 
     cols = ", ".join(RESULT_COLUMNS)
     dbapi: Any = session.connection().connection.driver_connection  # the psycopg Connection
-    with dbapi.cursor() as cur:
-        cur.execute("SAVEPOINT railquake_copy")
-        try:
-            with cur.copy(f"COPY results ({cols}) FROM STDIN") as copy:
+    try:
+        with dbapi.cursor() as cur:
+            cur.execute("SAVEPOINT railquake_copy")
+            try:
+                with cur.copy(f"COPY results ({cols}) FROM STDIN") as copy:
+                    write = copy.write_row
+                    for p in params:
+                        write(p)
+            except errors.UniqueViolation:
+                cur.execute("ROLLBACK TO SAVEPOINT railquake_copy")
+                cur.execute("RELEASE SAVEPOINT railquake_copy")
+            else:
+                cur.execute("RELEASE SAVEPOINT railquake_copy")
+                return len(params)
+            cur.execute(_STAGE_DDL)
+            with cur.copy(f"COPY {_STAGE} ({cols}) FROM STDIN") as copy:
                 write = copy.write_row
                 for p in params:
                     write(p)
-        except errors.UniqueViolation:
-            cur.execute("ROLLBACK TO SAVEPOINT railquake_copy")
-        else:
-            cur.execute("RELEASE SAVEPOINT railquake_copy")
-            return len(params)
-        cur.execute(_STAGE_DDL)
-        with cur.copy(f"COPY {_STAGE} ({cols}) FROM STDIN") as copy:
-            write = copy.write_row
-            for p in params:
-                write(p)
-        cur.execute(
-            f"INSERT INTO results ({cols}) SELECT {cols} FROM {_STAGE} "
-            "ON CONFLICT (case_id) DO NOTHING"
-        )
-        n = int(cur.rowcount)
-        cur.execute(f"TRUNCATE {_STAGE}")  # the next call in this transaction starts empty
-        return n
+            cur.execute(
+                f"INSERT INTO results ({cols}) SELECT {cols} FROM {_STAGE} "
+                "ON CONFLICT (case_id) DO NOTHING"
+            )
+            n = int(cur.rowcount)
+            cur.execute(f"TRUNCATE {_STAGE}")  # the next call in this transaction starts empty
+            return n
+    except psycopg.Error as exc:
+        # as SQLAlchemy's own statements raise them (OperationalError: a transient error the
+        # callers retry; IntegrityError, ...), not the driver's exceptions
+        raise DBAPIError.instance(
+            "COPY results", None, exc, psycopg.Error, dialect=session.get_bind().dialect
+        ) from exc
 
 
 def _stamp(dialect: Any, t: Any) -> Any:
@@ -602,6 +612,26 @@ def add_results(session: Session, study_id: int, n: int) -> tuple[int, int]:
     return int(row[0]), int(row[1])
 
 
+def _forget_start(factory: Callable[[], Session], study_id: int, batch: int) -> None:
+    """Take back the start of a batch that ended in a Python exception (a failing case, a
+    transient database error: retried, not a dead process). Best effort: with the database
+    down this fails too, and the start stays counted."""
+    try:
+        with factory() as s, s.begin():
+            s.execute(
+                update(BatchStart)
+                .where(
+                    BatchStart.study_id == study_id,
+                    BatchStart.batch == batch,
+                    BatchStart.starts > 0,
+                )
+                .values(starts=BatchStart.starts - 1)
+                .execution_options(synchronize_session=False)
+            )
+    except Exception:
+        pass
+
+
 def count_start(session: Session, study_id: int, batch: int) -> int:
     """Count one more start of ``batch`` (in the caller's transaction); return the starts
     without a finish so far, this one included (see service.models.BatchStart)."""
@@ -673,7 +703,7 @@ def run_batch(
     t_wall, t_cpu = time.perf_counter(), time.process_time()
     factory = session_factory(db_url)
     report = BatchReport(study_id, batch)
-    mismatch = ""
+    mismatch = crashed = ""
     with factory() as s, s.begin():
         study = s.get(Study, study_id)
         if study is None:
@@ -700,8 +730,42 @@ def run_batch(
                 .execution_options(synchronize_session=False)
             )
             mismatch = msg
+        elif batch != NO_BATCH:
+            # committed before anything else is loaded or computed: a start whose process dies
+            # stays counted (a Python exception later takes it back, see below)
+            starts = count_start(s, study_id, batch)
+            limit = get_settings().max_batch_starts
+            if starts > limit:
+                crashed = (
+                    f"study {study_id}: batch {batch} was started {starts - 1} times without "
+                    "finishing: it kills the process that runs it (out of memory? a crash in "
+                    f"native code?); the results stored so far are kept ({study.n_results} of "
+                    f"{study.n_cases}); RAILQUAKE_MAX_BATCH_STARTS={limit}"
+                )
+                s.execute(
+                    update(Study)
+                    .where(Study.id == study_id, Study.status.in_(("queued", "running")))
+                    .values(status="failed", error=crashed[len(f"study {study_id}: ") :],
+                            finished_at=utcnow())
+                    .execution_options(synchronize_session=False)
+                )  # fmt: skip
     if mismatch:  # raised after the block, so that the failed status is committed
         raise VersionMismatch(mismatch)
+    if crashed:
+        raise BatchError(crashed)
+    try:
+        return _run_started(factory, study_id, batch, report, t_wall, t_cpu)
+    except BaseException:
+        if batch != NO_BATCH:  # not a dead process: this start does not count
+            _forget_start(factory, study_id, batch)
+        raise
+
+
+def _run_started(
+    factory: Any, study_id: int, batch: int, report: BatchReport, t_wall: float, t_cpu: float
+) -> BatchReport:
+    """The rest of :func:`run_batch` once the batch's start is counted: load its cases, compute
+    them, store the results, the counter and the start's end in one transaction."""
     with factory() as s, s.begin():
         study = s.get(Study, study_id)
         assert study is not None
@@ -741,24 +805,6 @@ def run_batch(
                 .values(status="running", started_at=func.coalesce(Study.started_at, utcnow()))
                 .execution_options(synchronize_session=False)
             )
-        if rows:  # committed before computing: a start that kills its process stays counted
-            starts = count_start(s, study_id, batch)
-            limit = get_settings().max_batch_starts
-            if starts > limit:
-                mismatch = (
-                    f"batch {batch} was started {starts - 1} times without finishing: it kills "
-                    "the process that runs it (out of memory? a crash in native code?); the "
-                    f"results stored so far are kept ({study.n_results} of {study.n_cases}); "
-                    f"RAILQUAKE_MAX_BATCH_STARTS={limit}"
-                )
-                s.execute(
-                    update(Study)
-                    .where(Study.id == study_id, Study.status.in_(("queued", "running")))
-                    .values(status="failed", error=mismatch, finished_at=utcnow())
-                    .execution_options(synchronize_session=False)
-                )
-    if mismatch:  # raised after the block, so that the failed status is committed
-        raise BatchError(f"study {study_id}: {mismatch}")
     report.n_cases = len(rows)
 
     def _record(mid: int) -> Any:
@@ -807,7 +853,7 @@ def run_batch(
             report.n_written = store_values(s, study_id, out)
         else:
             report.n_written = upsert_results(s, out)
-        if rows:  # finished: no longer a start without an end
+        if batch != NO_BATCH:  # finished: no longer a start without an end
             s.execute(
                 delete(BatchStart)
                 .where(BatchStart.study_id == study_id, BatchStart.batch == batch)
@@ -818,12 +864,12 @@ def run_batch(
             select(Study.n_results, Study.n_cases).where(Study.id == study_id)
         ).one()
         if n_done >= n_total:
-            s.execute(
+            marked = s.execute(
                 update(Study)
                 .where(Study.id == study_id, Study.status.in_(("queued", "running")))
                 .values(status="done", finished_at=utcnow())
             )
-            report.study_done = True
+            report.study_done = bool(getattr(marked, "rowcount", 0))  # this batch completed it
     report.wall_s = time.perf_counter() - t_wall
     report.cpu_s = time.process_time() - t_cpu
     return report

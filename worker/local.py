@@ -138,7 +138,10 @@ def _pool_pass(
                     if tries >= MAX_RETRIES:
                         raise
                     time.sleep(0.2 * (tries + 1))
-                    nf = pool.submit(run_batch, study_id, b, db_url, expected_hash)
+                    try:
+                        nf = pool.submit(run_batch, study_id, b, db_url, expected_hash)
+                    except BrokenProcessPool:  # broke meanwhile
+                        return sorted([b] + [fb for fb, _ in futures.values()])
                     futures[nf] = (b, tries + 1)
             if time.perf_counter() - last_poll >= POLL_S:
                 last_poll = time.perf_counter()
@@ -148,6 +151,12 @@ def _pool_pass(
                         if f.cancel():
                             futures.pop(f)
         return []
+    except KeyboardInterrupt:
+        # cancelled before the pool is shut down: batches handed to a process but not started
+        # yet see it and do nothing, instead of computing while the shutdown waits for them
+        _set_cancelled(db_url, study_id)
+        report.cancelled = True
+        raise
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
 
@@ -173,20 +182,31 @@ def _run_surviving_crashes(
     from service.settings import get_settings
 
     limit = get_settings().max_batch_starts
+
+    def active() -> bool:
+        return _counts(db_url, study_id)[0] in ("queued", "running")
+
     todo = list(batches)
     for _ in range(limit * (len(batches) + 1) + 1):  # every pass charges a start to a batch
         left = run(todo, workers)
-        if not left or _counts(db_url, study_id)[0] != "running":
+        if not left or not active():
             return
         with session_factory(db_url)() as s:
             started = set(
-                s.scalars(select(BatchStart.batch).where(BatchStart.study_id == study_id))
+                s.scalars(
+                    select(BatchStart.batch).where(
+                        BatchStart.study_id == study_id, BatchStart.starts > 0
+                    )
+                )
             )
-        suspects = [b for b in left if b in started]
-        for b in suspects:
-            while run([b], 1) and _counts(db_url, study_id)[0] == "running":
-                pass  # died again: its start count grows until the limit fails the study
-            if _counts(db_url, study_id)[0] != "running":
+        for b in [b for b in left if b in started]:  # alone: a death now is its own
+            for _attempt in range(limit + 1):
+                if not run([b], 1) or not active():
+                    break  # it ran, or its start count reached the limit and failed the study
+            else:  # its process died before the batch could even count a start
+                _fail(db_url, study_id, f"batch {b}: its worker process died {limit + 1} times "
+                      "before the batch started; the results stored so far are kept")  # fmt: skip
+            if not active():
                 return
         todo = [b for b in left if b not in started]
         if not todo:
@@ -214,9 +234,12 @@ def run_local(
     db_url: str | None = None,
     on_progress: Callable[[int, int], None] | None = None,
     inline: bool = False,
+    interrupted: bool = False,
 ) -> LocalReport:
     """Run the pending batches of study ``study_id`` with ``workers`` processes.
 
+    ``interrupted=True`` takes a queued or running study for one whose executor died and
+    resumes it (see service.execution.requeue).
     ``workers`` defaults to ``RAILQUAKE_LOCAL_WORKERS`` or os.cpu_count(); ``inline=True`` runs
     the batches in this process (tests, debugging). ``on_progress(results_stored, n_cases)`` is
     called after every batch. Returns a :class:`LocalReport`; the study's final status is in
@@ -237,7 +260,7 @@ def run_local(
         if study is None:
             raise LookupError(f"study {study_id}: not found")
         expected_hash = study.definition_hash
-        requeue(s, study)
+        requeue(s, study, interrupted)
         study.executor = "local"
         s.commit()
         batches = pending_batches(s, study_id)

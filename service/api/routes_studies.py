@@ -184,13 +184,17 @@ def cancel_study(
 @router.post(
     "/{study_id}/resume",
     response_model=schemas.StudyDetail,
-    responses={**ERRORS_404, 503: {"description": "the broker does not answer"}},
+    responses={
+        **ERRORS_404,
+        409: {"description": "the study is queued or running (cancel it first)"},
+        503: {"description": "the broker does not answer"},
+    },
 )
 def resume_study(
     owner: CurrentOwner, session: SessionDep, settings: SettingsDep, study_id: StudyId
 ) -> schemas.StudyDetail:
-    """Compute the missing cases of a cancelled, failed or interrupted study; the results
-    stored are kept (a done study is answered as it is)."""
+    """Compute the missing cases of a cancelled or failed study; the results stored are kept
+    (a done study is answered as it is; a queued or running one is 409)."""
     from service import execution
 
     try:
@@ -201,6 +205,8 @@ def resume_study(
             broker_url=settings.broker_url,
             db_url=settings.resolved_database_url,
         )
+    except execution.StudyBusy as exc:
+        raise HTTPException(status.HTTP_409_CONFLICT, detail=str(exc)) from None
     except RuntimeError as exc:  # an unreachable broker
         raise HTTPException(status.HTTP_503_SERVICE_UNAVAILABLE, detail=str(exc)) from None
     return views.study_detail(queries.study_status(session, owner, study_id, with_definition=True))
