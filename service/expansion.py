@@ -18,6 +18,7 @@ but never below ``batch_min_seconds``. See :func:`batch_sizes` and :func:`make_b
 
 from __future__ import annotations
 
+import collections
 import itertools
 import math
 from collections.abc import Mapping, Sequence
@@ -189,9 +190,10 @@ def make_batches(
     """Batch number of each case: consecutive cases in batches of the estimated compute given by
     :func:`batch_sizes` (each boundary within one case of it).
 
-    ``costs`` in s; ``workers`` is the parallelism the study should be able to use. A batch
-    also ends when it holds ``batch_max_cases`` cases (many cheap cases); the batches are
-    numbered 0, 1, … in order, none empty (a boundary that no case crosses is skipped).
+    ``costs`` in s; ``workers`` is the parallelism the study should be able to use. A share of
+    more than ``batch_max_cases`` cases (many cheap ones) is cut into equal batches under the
+    bound; the batches are numbered 0, 1, … in order, none empty (a boundary that no case
+    crosses is skipped).
     """
     st = settings or get_settings()
     n = len(costs)
@@ -201,19 +203,27 @@ def make_batches(
     sizes = batch_sizes(total, workers, st)
     k = min(n, len(sizes))
     ends = list(itertools.accumulate(sizes[:k]))
-    cap = st.batch_max_cases
-    out: list[int] = []
+    share: list[int] = []  # the cost share each case falls in
     acc = 0.0
-    j = 0  # the cost share the case falls in
-    number, share, in_batch = -1, -1, cap  # the current batch, its share, its cases
+    j = 0
     for c in costs:
         while j < k - 1 and acc >= ends[j] * (1.0 - 1e-12):
             j += 1
-        if j != share or in_batch >= cap:
-            number, share, in_batch = number + 1, j, 0
-        out.append(number)
-        in_batch += 1
+        share.append(j)
         acc += c
+    # a share of more than batch_max_cases cases is cut into equal parts; numbered densely
+    size = collections.Counter(share)
+    out: list[int] = []
+    number, seen, prev = -1, 0, -1
+    for j in share:
+        parts = -(-size[j] // st.batch_max_cases)
+        if j != prev:
+            prev, seen, part = j, 0, -1
+        new_part = seen * parts // size[j]
+        if new_part != part:
+            part, number = new_part, number + 1
+        out.append(number)
+        seen += 1
     return out
 
 

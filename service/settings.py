@@ -42,8 +42,9 @@ class Settings(BaseSettings):
     batch_target_seconds: float = Field(default=1.0, gt=0)
     #: lower bound on a batch's estimated compute, s, when batches are split for parallelism
     batch_min_seconds: float = Field(default=0.6, gt=0)
-    #: upper bound on cases in one batch
-    batch_max_cases: int = Field(default=5000, ge=1)
+    #: upper bound on cases in one batch (its memory, the work lost with a dead process); high
+    #: enough for a 1 s batch of the cheapest cases (≈ 7,400 sine cases of the simplified model)
+    batch_max_cases: int = Field(default=20_000, ge=1)
     #: cost model: seconds per solver step, simplified model (measured: ~0.04 us on average
     #: over the paper's sine suite, most of it elastic; ~0.2 us strongly nonlinear)
     cost_per_step_simplified: float = Field(default=4e-8, gt=0)
