@@ -88,6 +88,9 @@ def test_dashboard_shows_correlation_heatmaps(api_stack, chromium_path, tmp_path
             page.locator("#ratio-plot .scatterlayer .trace").first.wait_for(timeout=10_000)
             assert page.locator("#ratio-plot .scatterlayer .trace").count() == 2
             assert "done" in page.inner_text("#study-status")
+            # a done study can be neither cancelled nor resumed
+            assert page.locator("#study-cancel").is_disabled()
+            assert page.locator("#study-resume").is_disabled()
             # a case's time histories (recomputed by the API) and the vehicle's static curves
             page.locator("#cases-body tr").first.click()
             page.locator("#history-plot .scatterlayer .trace").first.wait_for(timeout=20_000)

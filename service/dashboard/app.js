@@ -189,6 +189,10 @@ function summarise(s) {
     text: `${s.status} — ${s.n_results} of ${s.n_cases} cases stored` }));
   if (counts) box.appendChild(el("p", { class: "muted", text: counts }));
   if (times.length) box.appendChild(el("p", { class: "muted", text: times.join(", ") }));
+  if (s.error) box.appendChild(el("p", { class: "status failed", text: s.error }));
+  // cancel what is on its way; resume what was cancelled or failed (the API says 409 otherwise)
+  $("study-cancel").disabled = !["queued", "running"].includes(s.status);
+  $("study-resume").disabled = !["cancelled", "failed"].includes(s.status);
 }
 
 async function openStudy(id) {
@@ -568,6 +572,14 @@ function wire() {
   $("study-cancel").addEventListener("click", async () => {
     try {
       await api(`/studies/${state.study.id}/cancel`, { method: "POST" });
+    } catch (err) {
+      alert(describeError(err));
+    }
+    refreshOpenStudy();
+  });
+  $("study-resume").addEventListener("click", async () => {
+    try {
+      await api(`/studies/${state.study.id}/resume`, { method: "POST" });
     } catch (err) {
       alert(describeError(err));
     }
