@@ -200,8 +200,8 @@ def _follow(
         if url:
             try:
                 while True:
-                    with _session() as s:
-                        info = queries.study_status(s, _owner(), sid)
+                    with _session() as s:  # one row a poll: no outcome counts until the end
+                        info = queries.study_status(s, _owner(), sid, with_outcomes=False)
                     bar.update(task, completed=info.n_results)
                     if info.status in ("done", "failed", "cancelled"):
                         break

@@ -184,11 +184,20 @@ def _outcomes(session: Session, study_id: int) -> dict[str, dict[str, int]]:
 
 
 def study_status(
-    session: Session, owner: str, study_id: int, with_definition: bool = False
+    session: Session,
+    owner: str,
+    study_id: int,
+    with_definition: bool = False,
+    with_outcomes: bool = True,
 ) -> StudyInfo:
-    """Status, counts, progress, outcomes and timings of one study."""
+    """Status, counts, progress, outcomes and timings of one study.
+
+    ``with_outcomes=False`` leaves the outcome counts out (empty): the rest is one row, cheap
+    to poll while a study runs, whereas the outcomes join every result of the study.
+    """
     study = get_owned_study(session, owner, study_id)
-    return _info(study, study.n_results, _outcomes(session, study_id), with_definition)
+    outcomes = _outcomes(session, study_id) if with_outcomes else None
+    return _info(study, study.n_results, outcomes, with_definition)
 
 
 def list_studies(

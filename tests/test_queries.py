@@ -159,6 +159,8 @@ def test_status_outcomes_and_cases(planted):
         assert det["ok"] == det["total"] - 3 and det["pending"] == 0
         assert info.outcomes["simplified"]["pending"] == 1
         assert queries.outcome_counts(s, owner, sid) == info.outcomes
+        light = queries.study_status(s, owner, sid, with_outcomes=False)  # the polling form
+        assert light.outcomes == {} and (light.n_results, light.status) == (n - 1, info.status)
         assert info.to_dict()["created_at"]
         page, total = queries.list_cases(s, owner, sid, model="detailed", limit=5)
         assert (
