@@ -19,7 +19,6 @@ import csv
 import dataclasses
 import hashlib
 import math
-from collections import defaultdict
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
@@ -235,11 +234,12 @@ class SpectrumSeries(_Dict):
 
 
 def _sine_rows(
-    session: Session, study_id: int, filters: list[Any]
+    session: Session, study_id: int, filters: list[Any], ordered: bool = True
 ) -> Sequence[Row[str, float, float, float, float, float, str]]:
     """(model, T_eq, w_s, amplitude_gal, period_s, max_disp_m, status) of the sine cases;
-    the last two None where the case has no result yet (outer join)."""
-    return session.execute(
+    the last two None where the case has no result yet (outer join); ``ordered``: sorted by
+    those coordinates (the database's sort; the array computations need none)."""
+    q = (
         select(
             Case.model,
             Case.T_eq,
@@ -251,8 +251,10 @@ def _sine_rows(
         )
         .outerjoin(ResultRow, ResultRow.case_id == Case.id)
         .where(Case.study_id == study_id, Case.wave == "sine", *filters)
-        .order_by(Case.model, Case.T_eq, Case.w_s, Case.amplitude_gal, Case.period_s)
-    ).all()
+    )
+    if ordered:
+        q = q.order_by(Case.model, Case.T_eq, Case.w_s, Case.amplitude_gal, Case.period_s)
+    return session.execute(q).all()
 
 
 def spectra(
@@ -316,58 +318,68 @@ def correlation_grid(
 ) -> list[CorrelationGrid]:
     """Correlation grids (T_eq × w_s), one per sine amplitude (or only ``amplitude``, gal).
 
-    Empty when the study does not have both models or no sine suite.
+    Empty when the study does not have both models or no sine suite. Computed on arrays
+    (amplitude × T_eq × w_s × period × model): the Pearson coefficient of each cell over its
+    usable periods, as :func:`solver.metrics.correlation` (two-pass, about the means).
     """
-    from solver.metrics import correlation
-
     get_owned_study(session, owner, study_id)
     filters: list[Any] = [Case.model.in_(("simplified", "detailed"))]
     if amplitude is not None:
         filters.append(_near(Case.amplitude_gal, amplitude))
-    Peak = tuple[float | None, str | None]  # (max_disp_m, status)
-    pts: dict[tuple[float, float, float], dict[float, dict[str, Peak]]]
-    pts = defaultdict(lambda: defaultdict(dict))
-    none: Peak = (None, None)
-    models: set[str] = set()
-    for m, T, w, a, p, disp, st in _sine_rows(session, study_id, filters):
-        models.add(m)
-        pts[(a, T, w)][p][m] = (disp, st)
-    if models != {"simplified", "detailed"}:
+    rows = _sine_rows(session, study_id, filters, ordered=False)
+    if not rows:
         return []
-    amps = sorted({k[0] for k in pts})
-    Ts = sorted({k[1] for k in pts})
-    ws = sorted({k[2] for k in pts})
+    model, T, w, a, p, disp, st = zip(*rows, strict=True)
+    if set(model) != {"simplified", "detailed"}:
+        return []
+    axes = [np.unique(np.asarray(v, dtype=np.float64)) for v in (a, T, w, p)]
+    idx = tuple(
+        np.searchsorted(ax, np.asarray(v, dtype=np.float64))
+        for ax, v in zip(axes, (a, T, w, p), strict=True)
+    )
+    shape = tuple(len(ax) for ax in axes) + (2,)
+    mi = np.fromiter((m == "detailed" for m in model), dtype=np.intp, count=len(model))
+    at = idx + (mi,)
+    exists = np.zeros(shape, dtype=bool)  # a case of this model at this point
+    stored = np.zeros(shape, dtype=bool)  # ... with its result
+    usable = np.zeros(shape, dtype=bool)  # ... a run that went to the end, with a finite peak
+    peak = np.zeros(shape)
+    exists[at] = True
+    stored[at] = np.fromiter((x is not None for x in st), dtype=bool, count=len(st))
+    d = np.fromiter((np.nan if v is None else v for v in disp), dtype=np.float64, count=len(disp))
+    usable[at] = np.fromiter((x in USABLE for x in st), dtype=bool, count=len(st)) & np.isfinite(d)
+    peak[at] = np.where(np.isfinite(d), d, 0.0)
+    point = exists.any(axis=-1)  # the (amplitude, T_eq, w_s, period) points of the study
+    both = stored.all(axis=-1)
+    use = usable.all(axis=-1)
+    n_points = use.sum(axis=-1)
+    n_pending = (point & ~both).sum(axis=-1)
+    n_excluded = (point & both & ~use).sum(axis=-1)
+    # Pearson over the usable periods (x: detailed, y: simplified), about the means
+    x, y = np.where(use, peak[..., 1], 0.0), np.where(use, peak[..., 0], 0.0)
+    n = np.maximum(n_points, 1)[..., None]
+    xd = np.where(use, x - x.sum(axis=-1, keepdims=True) / n, 0.0)
+    yd = np.where(use, y - y.sum(axis=-1, keepdims=True) / n, 0.0)
+    den = np.sqrt((xd * xd).sum(axis=-1) * (yd * yd).sum(axis=-1))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        r = (xd * yd).sum(axis=-1) / den
+    defined = (n_points >= 2) & (den > 0.0) & np.isfinite(r)
+    amps, Ts, ws = (ax.tolist() for ax in axes[:3])
     grids = []
-    for a in amps:
-        shape = [[0] * len(ws) for _ in Ts]
-        g = CorrelationGrid(
-            a,
-            Ts,
-            ws,
-            [[None] * len(ws) for _ in Ts],
-            [row[:] for row in shape],
-            [row[:] for row in shape],
-            [row[:] for row in shape],
+    for k, amp in enumerate(amps):
+        cell = [[float(r[k, i, j]) if defined[k, i, j] else None for j in range(len(ws))]
+                for i in range(len(Ts))]  # fmt: skip
+        grids.append(
+            CorrelationGrid(
+                amp,
+                Ts,
+                ws,
+                cell,
+                n_points[k].tolist(),
+                n_excluded[k].tolist(),
+                n_pending[k].tolist(),
+            )  # fmt: skip
         )
-        for i, T in enumerate(Ts):
-            for j, w in enumerate(ws):
-                xs: list[float] = []
-                ys: list[float] = []
-                for _p, by_model in sorted(pts.get((a, T, w), {}).items()):
-                    s_d, s_st = by_model.get("simplified", none)
-                    d_d, d_st = by_model.get("detailed", none)
-                    if s_st is None or d_st is None:
-                        g.n_pending[i][j] += 1
-                    elif s_st in USABLE and d_st in USABLE and s_d is not None and d_d is not None:
-                        xs.append(d_d)
-                        ys.append(s_d)
-                    else:
-                        g.n_excluded[i][j] += 1
-                g.n_points[i][j] = len(xs)
-                if len(xs) >= 2:
-                    r = correlation(xs, ys)
-                    g.r[i][j] = None if math.isnan(r) else r
-        grids.append(g)
     return grids
 
 
