@@ -195,7 +195,7 @@ def _migrate(direction: str, url: str | None, revision: str, engine: Engine | No
             try:
                 with conn.begin():
                     if sqlite:
-                        conn.exec_driver_sql("BEGIN")
+                        conn.exec_driver_sql("BEGIN IMMEDIATE")  # a concurrent upgrade waits
                     cfg.attributes["connection"] = conn
                     getattr(command, direction)(cfg, revision)
                     if sqlite:

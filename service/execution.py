@@ -17,7 +17,7 @@ import threading
 from collections.abc import Callable, Sequence
 from typing import Any, TypeVar
 
-from sqlalchemy import delete, insert, select
+from sqlalchemy import delete, insert, select, update
 from sqlalchemy.orm import Session
 
 from service import expansion
@@ -258,12 +258,30 @@ def resume_study(
         )
     url = broker_url or get_settings().broker_url
     if url:
-        dispatch_celery(session, study, url)  # checks the broker first, then requeues
-    else:
-        requeue(session, study)
+        from worker.celery_app import check_broker
+
+        check_broker(url)  # before the study is claimed (RuntimeError: 503, the study unchanged)
+    # claimed with a conditional update: of two resumes at once (a double click), one wins
+    claimed = session.execute(
+        update(Study)
+        .where(Study.id == study_id, Study.status.in_(("cancelled", "failed")))
+        .values(status="queued", error=None, finished_at=None)
+        .execution_options(synchronize_session=False)
+    )
+    if not getattr(claimed, "rowcount", 0):
+        session.rollback()
+        session.refresh(study)
+        raise StudyBusy(f"study {study_id} is {study.status}: it is being resumed already")
+    session.execute(delete(BatchStart).where(BatchStart.study_id == study_id))
+    session.commit()
+    session.refresh(study)
+    if study.n_results >= study.n_cases:  # nothing missing: cancelled after its last batch
+        study.status, study.finished_at = "done", utcnow()
         session.commit()
-        if study.status != "done":
-            start_local_background(study.id, workers=get_settings().local_workers, db_url=db_url)
+    elif url:
+        dispatch_celery(session, study, url)  # a failure half-way marks the study failed
+    else:
+        start_local_background(study.id, workers=get_settings().local_workers, db_url=db_url)
     return study
 
 

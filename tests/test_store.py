@@ -214,6 +214,28 @@ def test_a_cancelled_study_with_every_result_is_done_when_resumed(db_url):
         assert s.get(Study, sid).n_results == n
 
 
+def test_two_resumes_at_once_start_one_run(db_url, monkeypatch):
+    """Two resumes of the same cancelled study (a double click: both saw it cancelled): the
+    conditional update lets one through; the other is StudyBusy, nothing started twice."""
+    started: list[int] = []
+    monkeypatch.setattr(execution, "start_local_background", lambda sid, **kw: started.append(sid))
+    with db.session_factory(db_url)() as s:
+        study = execution.create_study(s, "u9", small())
+        sid = study.id
+        s.execute(update(Study).where(Study.id == sid).values(status="cancelled"))
+        s.commit()
+    factory = db.session_factory(db_url)
+    with factory() as first, factory() as second:
+        seen = execution.get_owned_study(second, "u9", sid)  # the second request read it too
+        execution.resume_study(first, "u9", sid)
+        assert seen.status == "cancelled"  # as it was when the second request read it
+        with pytest.raises(execution.StudyBusy, match="being resumed already"):
+            execution.resume_study(second, "u9", sid)
+    assert started == [sid]
+    with db.session_factory(db_url)() as s:
+        assert s.get(Study, sid).status == "queued"
+
+
 def test_a_python_exception_does_not_count_as_a_start(db_url, monkeypatch):
     """A batch that fails with a transient database error (retried) is not charged with a
     start as a process that died would be; its next run finishes and clears its start row."""

@@ -128,12 +128,14 @@ def _pool_pass(
         last_poll = time.perf_counter()
         while futures:
             finished, _ = wait(list(futures), timeout=POLL_S, return_when=FIRST_COMPLETED)
+            broken: list[int] = []
             for f in finished:
                 b, tries = futures.pop(f)
-                try:
+                try:  # after a break, what finished before it is still accounted
                     account(f.result())
                 except BrokenProcessPool:
-                    return sorted([b] + [fb for fb, _ in futures.values()])
+                    broken.append(b)
+                    continue
                 except OperationalError:
                     if tries >= MAX_RETRIES:
                         raise
@@ -141,8 +143,10 @@ def _pool_pass(
                     try:
                         nf = pool.submit(run_batch, study_id, b, db_url, expected_hash)
                     except BrokenProcessPool:  # broke meanwhile
-                        return sorted([b] + [fb for fb, _ in futures.values()])
+                        return sorted(broken + [b] + [fb for fb, _ in futures.values()])
                     futures[nf] = (b, tries + 1)
+            if broken:
+                return sorted(broken + [fb for fb, _ in futures.values()])
             if time.perf_counter() - last_poll >= POLL_S:
                 last_poll = time.perf_counter()
                 if _counts(db_url, study_id)[0] == "cancelled":
@@ -154,7 +158,10 @@ def _pool_pass(
     except KeyboardInterrupt:
         # cancelled before the pool is shut down: batches handed to a process but not started
         # yet see it and do nothing, instead of computing while the shutdown waits for them
-        _set_cancelled(db_url, study_id)
+        try:
+            _set_cancelled(db_url, study_id)
+        except Exception:
+            pass  # the database busy: run_local's own handler tries again
         report.cancelled = True
         raise
     finally:

@@ -225,6 +225,7 @@ async function openStudy(id) {
     $("history-plot").innerHTML = "";
   }
   const finished = !["pending", "running", "queued"].includes(s.status);
+  if (!finished && state.loadedResultsFor === s.id) state.loadedResultsFor = null;  // resumed
   // Result plots: drawn when the study is opened and redrawn once when it finishes.
   if (changed || (finished && state.loadedResultsFor !== s.id)) {
     if (finished) state.loadedResultsFor = s.id;
@@ -578,6 +579,7 @@ function wire() {
     refreshOpenStudy();
   });
   $("study-resume").addEventListener("click", async () => {
+    $("study-resume").disabled = true;  // one request at a time (the server refuses a second)
     try {
       await api(`/studies/${state.study.id}/resume`, { method: "POST" });
     } catch (err) {
