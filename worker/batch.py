@@ -662,7 +662,8 @@ def count_start(session: Session, study_id: int, batch: int) -> int:
     return int(row.starts)
 
 
-def _fail_study(session_factory: Callable[[], Session], study_id: int, message: str) -> None:
+def fail_study(session_factory: Callable[[], Session], study_id: int, message: str) -> None:
+    """Mark a queued or running study failed with ``message`` (its own transaction)."""
     with session_factory() as s, s.begin():
         s.execute(
             update(Study)
@@ -827,20 +828,13 @@ def _run_started(
             res = compute_case(defn, c, _record)
         except Exception as exc:
             msg = f"case {r[0]} {tuple(c)}: {type(exc).__name__}: {exc}"
-            _fail_study(factory, study_id, msg)
+            fail_study(factory, study_id, msg)
             raise BatchError(msg) from exc
         dt_case, cpu_case = wall() - t0, cpu() - c0
         solver_s += dt_case
         solver_cpu_s += cpu_case
         if fast:
-            row = _fast_values(
-                r[0], study_id, res, dt_case, cpu_case, version, dumps_summary, stamp
-            )
-            if row is None:
-                row = _generic_values(
-                    r[0], study_id, res, dt_case, cpu_case, version, dumps_summary, stamp
-                )
-            append(row)
+            append(_values(r[0], study_id, res, dt_case, cpu_case, version, dumps_summary, stamp))
         else:
             append(result_row(r[0], study_id, res, dt_case, cpu_case, version, now))
     report.solver_s, report.solver_cpu_s = solver_s, solver_cpu_s

@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 from sqlalchemy import select
 from sqlalchemy.exc import OperationalError
 
-from worker.batch import BatchReport, prepare_batches, run_batch
+from worker.batch import BatchReport, fail_study, prepare_batches, run_batch
 
 MAX_RETRIES = 3
 POLL_S = 0.5  # how often the study's status is checked for a cancel, s
@@ -211,28 +211,19 @@ def _run_surviving_crashes(
                 if not run([b], 1) or not active():
                     break  # it ran, or its start count reached the limit and failed the study
             else:  # its process died before the batch could even count a start
-                _fail(db_url, study_id, f"batch {b}: its worker process died {limit + 1} times "
-                      "before the batch started; the results stored so far are kept")  # fmt: skip
+                fail_study(session_factory(db_url), study_id, f"batch {b}: its worker process "
+                            f"died {limit + 1} times before the batch started; the results "
+                            "stored so far are kept")  # fmt: skip
             if not active():
                 return
         todo = [b for b in left if b not in started]
         if not todo:
             return
-    _fail(db_url, study_id, "worker processes kept dying; the results stored so far are kept")
-
-
-def _fail(db_url: str | None, study_id: int, message: str) -> None:
-    from sqlalchemy import update
-
-    from service.db import session_factory
-    from service.models import Study, utcnow
-
-    with session_factory(db_url)() as s, s.begin():
-        s.execute(
-            update(Study)
-            .where(Study.id == study_id, Study.status.in_(("queued", "running")))
-            .values(status="failed", error=message, finished_at=utcnow())
-        )
+    fail_study(
+        session_factory(db_url),
+        study_id,
+        "worker processes kept dying; the results stored so far are kept",
+    )
 
 
 def run_local(

@@ -42,11 +42,11 @@ def run_batch_task(
         if task.request.retries < UNEXPECTED_RETRIES:
             raise task.retry(exc=exc, countdown=1 + task.request.retries) from exc
         from service.db import session_factory
-        from worker.batch import _fail_study
+        from worker.batch import fail_study
 
         msg = f"batch {batch}: {type(exc).__name__}: {exc}"
         log.exception("study %s %s", study_id, msg)
-        _fail_study(session_factory(), int(study_id), msg)
+        fail_study(session_factory(), int(study_id), msg)
         raise
     log.info(
         "study %s batch %s: %d cases computed, %.2f s solver, %.2f s wall%s",
