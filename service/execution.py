@@ -162,24 +162,36 @@ class StudyBusy(ValueError):
     """The study is queued or running: resuming it would run its pending batches twice."""
 
 
-def requeue(session: Session, study: Study, interrupted: bool = False) -> None:
+def requeue(session: Session, study: Study, interrupted: bool = False) -> bool:
     """Make a cancelled or failed study runnable again (the caller commits): queued, its error
     cleared and its batches' start counts forgotten (resuming is a decision to try again; the
     stored results are kept and only the missing cases will be computed). ``interrupted``: a
     queued or running study is taken for one whose executor died (a local run killed) and is
     requeued too. A study whose every case has a result (its last batches finished after a
-    cancel) becomes done instead."""
+    cancel) becomes done instead.
+
+    The study is claimed with a conditional update: of two requeues at once (a double click on
+    resume) one wins. Returns True when this call requeued it, False when the study was not in
+    a resumable state (``study`` is then refreshed from the database).
+    """
     resumable = ("cancelled", "failed") + (("queued", "running") if interrupted else ())
     if study.status not in resumable:
-        return
+        return False
+    session.flush()  # the caller's pending changes, before the study is re-read below
+    finished = study.finished_at
+    claimed = session.execute(
+        update(Study)
+        .where(Study.id == study.id, Study.status.in_(resumable))
+        .values(status="queued", error=None, finished_at=None)
+        .execution_options(synchronize_session=False)
+    )
+    session.refresh(study)
+    if not getattr(claimed, "rowcount", 0):
+        return False
     session.execute(delete(BatchStart).where(BatchStart.study_id == study.id))
-    study.error = None
     if study.n_results >= study.n_cases:
-        study.status = "done"
-        study.finished_at = study.finished_at or utcnow()
-    else:
-        study.status = "queued"
-        study.finished_at = None
+        study.status, study.finished_at = "done", finished or utcnow()
+    return True
 
 
 def dispatch_celery(
@@ -261,24 +273,13 @@ def resume_study(
         from worker.celery_app import check_broker
 
         check_broker(url)  # before the study is claimed (RuntimeError: 503, the study unchanged)
-    # claimed with a conditional update: of two resumes at once (a double click), one wins
-    claimed = session.execute(
-        update(Study)
-        .where(Study.id == study_id, Study.status.in_(("cancelled", "failed")))
-        .values(status="queued", error=None, finished_at=None)
-        .execution_options(synchronize_session=False)
-    )
-    if not getattr(claimed, "rowcount", 0):
+    if not requeue(session, study):
         session.rollback()
-        session.refresh(study)
         raise StudyBusy(f"study {study_id} is {study.status}: it is being resumed already")
-    session.execute(delete(BatchStart).where(BatchStart.study_id == study_id))
     session.commit()
-    session.refresh(study)
-    if study.n_results >= study.n_cases:  # nothing missing: cancelled after its last batch
-        study.status, study.finished_at = "done", utcnow()
-        session.commit()
-    elif url:
+    if study.status == "done":  # nothing missing: cancelled after its last batch
+        return study
+    if url:
         dispatch_celery(session, study, url)  # a failure half-way marks the study failed
     else:
         start_local_background(study.id, workers=get_settings().local_workers, db_url=db_url)
