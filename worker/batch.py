@@ -299,29 +299,9 @@ def _fast_values(
     status, n_steps, iters = result.status, result.n_steps, result.newton_iterations
     if status.__class__ is not str or n_steps.__class__ is not int or iters.__class__ is not int:
         return None
-    d, r, a, dt, f = (result.max_disp_m, result.residual_disp_m, result.max_abs_acc_m_s2,
-                      result.dt, result.max_force_N)  # fmt: skip
+    vals = [result.max_disp_m, result.residual_disp_m, result.max_abs_acc_m_s2, result.dt,
+            result.max_force_N]  # fmt: skip
     energy = result.energy
-    if summary_out is dumps_summary and (
-        d.__class__ is float
-        and r.__class__ is float
-        and a.__class__ is float
-        and dt.__class__ is float
-        and f.__class__ is float
-    ):
-        # the usual case, checked in one expression: every scalar and energy term a finite float
-        # (a sum of them is finite, or it is NaN/inf and the general path below sorts it out)
-        ev = tuple(energy.values())
-        total = d + r + a + dt + f + sum(ev)
-        if total - total == 0.0 and all(e.__class__ is float for e in ev):
-            keys = tuple(energy)
-            tmpl = _ENERGY_JSON.get(keys) or _energy_template(keys)
-            return (
-                case_id, study_id, status, status == "wheel_unloaded", d or 0.0, r, a, f, None,
-                None, None, n_steps, dt, iters, compute_s, compute_cpu_s, version, tmpl % ev,
-                stamp,
-            )  # fmt: skip
-    vals = [d, r, a, dt, f]
     extras: dict[str, Any] = {}
     for i, v in enumerate(vals):
         if v.__class__ is not float:
