@@ -718,22 +718,21 @@ def run_batch(
             limit = get_settings().max_batch_starts
             if starts > limit:
                 crashed = (
-                    f"study {study_id}: batch {batch} was started {starts - 1} times without "
-                    "finishing: it kills the process that runs it (out of memory? a crash in "
-                    f"native code?); the results stored so far are kept ({study.n_results} of "
-                    f"{study.n_cases}); RAILQUAKE_MAX_BATCH_STARTS={limit}"
+                    f"batch {batch} was started {starts - 1} times without finishing: it kills "
+                    "the process that runs it (out of memory? a crash in native code?); the "
+                    f"results stored so far are kept ({study.n_results} of {study.n_cases}); "
+                    f"RAILQUAKE_MAX_BATCH_STARTS={limit}"
                 )
                 s.execute(
                     update(Study)
                     .where(Study.id == study_id, Study.status.in_(("queued", "running")))
-                    .values(status="failed", error=crashed[len(f"study {study_id}: ") :],
-                            finished_at=utcnow())
+                    .values(status="failed", error=crashed, finished_at=utcnow())
                     .execution_options(synchronize_session=False)
-                )  # fmt: skip
+                )
     if mismatch:  # raised after the block, so that the failed status is committed
         raise VersionMismatch(mismatch)
     if crashed:
-        raise BatchError(crashed)
+        raise BatchError(f"study {study_id}: {crashed}")
     try:
         return _run_started(factory, study_id, batch, report, t_wall, t_cpu)
     except BaseException:
