@@ -90,15 +90,20 @@ def _cpu_self() -> float:
     return ru.ru_utime + ru.ru_stime
 
 
+def _stat(path: Path) -> tuple[str, float]:
+    """(command name, user + system CPU time in s) of one /proc/<pid>/stat file (Linux)."""
+    head, rest = path.read_text().rsplit(")", 1)
+    fields = rest.split()
+    return head.split("(", 1)[1], (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def _proc_tree_cpu(pid: int) -> float:
     """CPU time (s) of process ``pid`` and its descendants, from /proc (Linux)."""
-    tick = os.sysconf("SC_CLK_TCK")
     total, todo = 0.0, [pid]
     while todo:
         p = todo.pop()
         try:
-            fields = Path(f"/proc/{p}/stat").read_text().rsplit(")", 1)[1].split()
-            total += (int(fields[11]) + int(fields[12])) / tick
+            total += _stat(Path(f"/proc/{p}/stat"))[1]
             for t in Path(f"/proc/{p}/task").iterdir():
                 kids = (t / "children").read_text().split()
                 todo += [int(k) for k in kids]
@@ -270,16 +275,13 @@ def run_celery(url: str, broker: str, pid: int, workers: int) -> dict[str, float
 def _server_cpu(names: tuple[str, ...] = ("postgres", "redis-server")) -> float:
     """CPU time (s) of every process of this machine named in ``names`` (the database and
     broker servers, which share the cores with the workers here), from /proc (Linux)."""
-    tick = os.sysconf("SC_CLK_TCK")
     total = 0.0
     for stat in Path("/proc").glob("[0-9]*/stat"):
         try:
-            head, rest = stat.read_text().rsplit(")", 1)
-            if head.split("(", 1)[1] in names:
-                fields = rest.split()
-                total += (int(fields[11]) + int(fields[12])) / tick
+            name, cpu = _stat(stat)
         except (OSError, ValueError, IndexError):
             continue
+        total += cpu if name in names else 0.0
     return total
 
 
