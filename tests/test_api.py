@@ -489,7 +489,12 @@ def test_resume_a_cancelled_study(alice: httpx.Client, bob: httpx.Client) -> Non
     assert bob.post(f"/studies/{sid}/resume").status_code == 404
     r = alice.post(f"/studies/{sid}/resume")
     if r.json()["status"] in ("queued", "running"):  # a second resume would run it twice
-        assert alice.post(f"/studies/{sid}/resume").status_code == 409
+        second = alice.post(f"/studies/{sid}/resume")
+        # refused while the study is on its way; a small study may be done by then, and a done
+        # study is answered as it is (nothing is run again either way)
+        assert second.status_code == 409 or (
+            second.status_code == 200 and second.json()["status"] == "done"
+        ), second.text
     assert r.status_code == 200 and r.json()["status"] in ("queued", "running", "done"), r.text
     deadline = time.monotonic() + 60
     while (info := alice.get(f"/studies/{sid}").json())["status"] != "done":
