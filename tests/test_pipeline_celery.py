@@ -128,6 +128,14 @@ def test_celery_worker_killed_mid_study(pg_url, redis_url, celery_queue, rq_env,
             "the first results and a batch in progress",
         )
         stop(first, signal.SIGKILL)  # mid-study, inside a batch (delivered, not acknowledged)
+        # the worst moment for it: inside a sweep for lost messages, leaving the sweep's lock
+        # held as long as the configuration lets it live (kombu's default would be 300 s)
+        import redis
+
+        from worker.celery_app import make_app
+
+        expire = make_app(redis_url).conf.broker_transport_options["unacked_mutex_expire"]
+        redis.Redis.from_url(redis_url).set("unacked_mutex", "killed-worker", px=int(expire * 1e3))
         at_kill = count()
         assert at_kill < n, "the study finished before the worker was killed"
         second = start_worker(env, log)

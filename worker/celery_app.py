@@ -28,6 +28,7 @@ def make_app(broker_url: str | None = None) -> Celery:
     st = get_settings()
     url = broker_url or st.broker_url or "redis://127.0.0.1:6379/0"
     vt = float(st.broker_visibility_timeout)
+    restore = max(1, int(min(10.0, vt / 3.0)))  # s between sweeps for lost workers' batches
     app = Celery("railquake", broker=url)
     app.conf.update(
         task_acks_late=True,
@@ -43,8 +44,12 @@ def make_app(broker_url: str | None = None) -> Celery:
         broker_connection_retry_on_startup=True,
         broker_transport_options={
             "visibility_timeout": vt,
-            "unacked_restore_interval": max(1, int(min(10.0, vt / 3.0))),
+            "unacked_restore_interval": restore,
             "unacked_restore_throttle": 1,
+            # the lock a worker holds while it restores unacknowledged messages: a worker killed
+            # inside that moment leaves it held until it expires (kombu's default 300 s, during
+            # which no batch of a lost worker is redelivered); a restore takes milliseconds
+            "unacked_mutex_expire": max(5, 2 * restore),
         },
         worker_hijack_root_logger=False,
         worker_send_task_events=False,
