@@ -13,6 +13,7 @@ from logging.config import fileConfig
 from alembic import context
 from sqlalchemy import create_engine, text
 
+from service.db import include_object_for
 from service.models import Base
 
 config = context.config
@@ -37,6 +38,7 @@ def _run(connection) -> None:
         connection=connection,
         target_metadata=target_metadata,
         render_as_batch=connection.dialect.name == "sqlite",
+        include_object=include_object_for(connection.dialect.name),
     )
     with context.begin_transaction():
         if connection.dialect.name == "postgresql":

@@ -11,7 +11,7 @@
 from __future__ import annotations
 
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -163,6 +163,21 @@ def upgrade(url: str | None = None, revision: str = "head", engine: Engine | Non
 def downgrade(url: str | None, revision: str, engine: Engine | None = None) -> str:
     """Undo the migrations after ``revision`` on the database at ``url``; return the revision."""
     return _migrate("downgrade", url, revision, engine)
+
+
+def include_object_for(dialect_name: str) -> Callable[..., bool]:
+    """Alembic's ``include_object`` hook for a database of ``dialect_name``: leaves out of the
+    autogenerate comparison what the models declare but that dialect builds otherwise (on
+    PostgreSQL the results' foreign key to their case is statement-level triggers: migration
+    0007)."""
+
+    def include_object(obj: Any, name: Any, type_: str, reflected: bool, compare_to: Any) -> bool:
+        if type_ != "foreign_key_constraint" or dialect_name != "postgresql":
+            return True
+        cols = [c.name for c in obj.columns]
+        return not (obj.table.name == "results" and cols == ["case_id"])
+
+    return include_object
 
 
 def _migrate(direction: str, url: str | None, revision: str, engine: Engine | None) -> str:

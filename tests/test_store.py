@@ -101,7 +101,8 @@ def test_migrations_match_the_models(db_url):
     from service.models import Base
 
     with db.get_engine(db_url).connect() as conn:
-        diff = compare_metadata(MigrationContext.configure(conn), Base.metadata)
+        opts = {"include_object": db.include_object_for(conn.dialect.name)}
+        diff = compare_metadata(MigrationContext.configure(conn, opts=opts), Base.metadata)
     assert diff == []
 
 
@@ -116,7 +117,9 @@ def test_deleting_a_study_cascades_to_its_results(db_url):
     wb.run_batch(sid, 0, db_url)
     engine = db.get_engine(db_url)
     fks = inspect(engine).get_foreign_keys("results")
-    assert [fk["constrained_columns"] for fk in fks] == [["case_id"]]
+    # SQLite: the foreign key to the case; PostgreSQL: statement-level triggers instead (0007)
+    want = [] if engine.dialect.name == "postgresql" else [["case_id"]]
+    assert [fk["constrained_columns"] for fk in fks] == want
     with engine.begin() as conn:
         assert conn.execute(
             text("SELECT count(*) FROM results WHERE study_id = :s"), {"s": sid}
@@ -177,6 +180,43 @@ class _FakeResult:
 
     def summary(self) -> dict[str, object]:
         return {"max_disp_m": self.d, "status": "ok", "unloaded_time_s": float("nan")}
+
+
+class _EveryColumnResult:
+    """A result whose summary fills every column (numpy scalars, as the detailed model's may
+    be), one non-finite value, and entries that only the JSON summary keeps."""
+
+    def summary(self) -> dict[str, object]:
+        return {
+            "status": "derailed", "max_disp_m": np.float64(0.125), "residual_disp_m": -0.0625,
+            "max_abs_acc_m_s2": 3.5, "max_force_N": 1.5e6, "max_flange_force_N": 2.25e5,
+            "max_creep_force_N": 7.5e4, "min_wheel_load_ratio": -0.5, "n_steps": np.int64(6000),
+            "dt": 0.001, "newton_iterations": 6123.0, "unloaded_time_s": float("inf"),
+            "derail_time_s": 4.25, "energy_input_J": 1.0 / 3.0,
+        }  # fmt: skip
+
+
+def test_every_column_round_trips_through_the_store(db_url):
+    """The driver-level insert (PostgreSQL: binary COPY, values sent as the column types)
+    stores what the solver summary says: every column, NULL for the non-finite value, the
+    rest in the JSON summary; full_summary gives the summary back."""
+    with db.session_factory(db_url)() as s:
+        study = execution.create_study(s, "u10", small())
+        sid = study.id
+        case_id = s.scalars(select(Case.id).where(Case.study_id == sid)).first()
+        row = wb.result_row(case_id, sid, _EveryColumnResult(), 0.5, 0.25)
+        assert wb.upsert_results(s, [row]) == 1
+        s.commit()
+    with db.session_factory(db_url)() as s:
+        stored = s.get(ResultRow, case_id)
+        assert (stored.status, stored.wheel_unloaded, stored.study_id) == ("derailed", True, sid)
+        assert (stored.n_steps, stored.newton_iterations) == (6000, 6123)
+        assert (stored.compute_s, stored.compute_cpu_s) == (0.5, 0.25)
+        assert stored.created_at is not None and stored.railquake_version
+        want = {k: v for k, v in _EveryColumnResult().summary().items() if k != "unloaded_time_s"}
+        want["unloaded_time_s"] = None  # non-finite: NULL in the JSON as in a column
+        assert wb.full_summary(stored) == want
+        assert s.get(Study, sid).n_results == 1
 
 
 def test_upsert_with_conflicts_stores_only_the_missing_rows(db_url):
@@ -361,3 +401,105 @@ def test_records_must_exist_and_belong_to_the_owner(db_url):
         cases, total = queries.list_cases(s, "u8", sid)
         assert total == 4 and all(c.result and c.result["status"] == "ok" for c in cases)
         assert {c.wave for c in cases} == {f"record:{row.id}"}
+
+
+def _stored_case(url: str, owner: str) -> tuple[int, int, list[int]]:
+    """A small study with results for two of its cases: (study id, a stored case id, the ids
+    of the cases without a result)."""
+    with db.session_factory(url)() as s:
+        study = execution.create_study(s, owner, small())
+        sid = study.id
+        ids = list(s.scalars(select(Case.id).where(Case.study_id == sid).order_by(Case.id)))
+        assert wb.upsert_results(s, [wb.result_row(i, sid, _FakeResult(1.0), 0.0) for i in ids[:2]])
+        s.commit()
+    return sid, ids[0], ids[2:]
+
+
+def test_postgresql_reference_triggers_hold_what_the_foreign_key_held(pg_url):
+    """PostgreSQL checks the results' reference to their case per statement (migration 0007):
+    a result must name an existing case of its own study, deleting a case takes its result,
+    and a case with a result keeps its id."""
+    from sqlalchemy import text
+
+    sid, stored, missing = _stored_case(pg_url, "trig1")
+    other = _stored_case(pg_url, "trig2")[0]
+    engine = db.get_engine(pg_url)
+    fresh = missing[0]
+    with db.session_factory(pg_url)() as s:
+        wrong_study = wb.result_row(fresh, other, _FakeResult(1.0), 0.0)  # the case is sid's
+        with pytest.raises(IntegrityError, match="not present"):
+            wb.upsert_results(s, [wrong_study])
+        s.rollback()
+    for sql in (
+        "UPDATE results SET case_id = 2000000000 WHERE case_id = :c",
+        "UPDATE cases SET id = 2000000000 WHERE id = :c",
+    ):
+        with pytest.raises(IntegrityError), engine.begin() as conn:
+            conn.execute(text(sql), {"c": stored})
+    with engine.begin() as conn:
+        conn.execute(text("DELETE FROM cases WHERE id = :c"), {"c": stored})
+        assert (
+            conn.execute(
+                text("SELECT count(*) FROM results WHERE case_id = :c"), {"c": stored}
+            ).scalar()
+            == 0
+        )
+
+
+def test_postgresql_deleting_a_study_waits_for_a_batch_storing_its_results(pg_url):
+    """A study deleted while a batch stores its results: the deletion waits for the storing
+    transaction and then takes the new results too (no orphans); a batch storing after a
+    deletion fails instead of leaving results without a case."""
+    import threading
+
+    from sqlalchemy import text
+
+    sid, _, missing = _stored_case(pg_url, "trig3")
+    engine = db.get_engine(pg_url)
+    factory = db.session_factory(pg_url)
+    done = threading.Event()
+
+    def delete_study(study_id: int) -> None:
+        with engine.begin() as conn:
+            conn.execute(text("DELETE FROM studies WHERE id = :s"), {"s": study_id})
+        done.set()
+
+    with factory() as s:
+        assert wb.upsert_results(s, [wb.result_row(i, sid, _FakeResult(1.0), 0.0) for i in missing])
+        deleter = threading.Thread(target=delete_study, args=(sid,))
+        deleter.start()
+        assert not done.wait(0.5)  # waits for the storing transaction
+        s.commit()
+    deleter.join(10)
+    assert done.is_set()
+    with engine.connect() as conn:
+        for table in ("cases", "results"):
+            q = text(f"SELECT count(*) FROM {table} WHERE study_id = :s")
+            assert conn.execute(q, {"s": sid}).scalar() == 0, table
+
+    # the other order: the deletion holds the study, the storing waits and then fails
+    sid2, _, missing = _stored_case(pg_url, "trig4")
+    with engine.connect() as conn:
+        conn.execute(text("DELETE FROM studies WHERE id = :s"), {"s": sid2})
+        failed: list[BaseException] = []
+
+        def store() -> None:
+            with factory() as s2:
+                try:
+                    wb.upsert_results(
+                        s2, [wb.result_row(i, sid2, _FakeResult(1.0), 0.0) for i in missing]
+                    )
+                    s2.commit()
+                except IntegrityError as exc:
+                    failed.append(exc)
+
+        storer = threading.Thread(target=store)
+        storer.start()
+        storer.join(0.5)
+        assert storer.is_alive()  # waits for the deletion
+        conn.commit()
+    storer.join(10)
+    assert len(failed) == 1
+    with engine.connect() as conn:
+        q = text("SELECT count(*) FROM results WHERE study_id = :s")
+        assert conn.execute(q, {"s": sid2}).scalar() == 0

@@ -1,0 +1,149 @@
+"""PostgreSQL: the results' reference to their case is checked once per statement instead of
+once per row. The row-level foreign key ran a locking look-up (``SELECT ... FOR KEY SHARE``)
+for every stored row: 5.4 of 9.1 us of server CPU per row of a batch's ``COPY`` (measured on
+56,160 rows in 16 batches). Triggers on transition tables keep the same guarantees for a
+batch's worth of rows at 1.6 us a row:
+
+- ``results_have_cases`` (after INSERT or UPDATE on ``results``, per statement): every new row's
+  case exists and belongs to the row's study (the foreign key did not check the second), or
+  the statement fails with SQLSTATE 23503 (foreign_key_violation, an IntegrityError) as before.
+  It first takes a KEY SHARE lock on the rows' studies, so a concurrent deletion of the study
+  (or of its cases, see below) waits for the storing transaction to end, and a storing
+  transaction that comes after a deletion sees it and fails.
+- ``cases_take_their_results`` (after DELETE on ``cases``, per statement): the cases' results go
+  with them (the foreign key's ON DELETE CASCADE), after an UPDATE lock on their studies, which
+  waits for any transaction still storing results of the study.
+- ``cases_keep_their_ids`` (after UPDATE on ``cases``): a case with results keeps its id.
+
+SQLite keeps its foreign key (its check is an index look-up without locks). The model declares
+the foreign key; ``migrations/env.py`` leaves it out of the autogenerate comparison on
+PostgreSQL.
+
+Revision ID: 0007
+Revises: 0006
+Create Date: 2026-12-13
+"""
+
+from __future__ import annotations
+
+import sqlalchemy as sa
+from alembic import op
+
+revision = "0007"
+down_revision = "0006"
+branch_labels = None
+depends_on = None
+
+#: the name PostgreSQL gives the foreign key of results.case_id (restored by the downgrade)
+FK_NAME = "results_case_id_fkey"
+
+UPGRADE_SQL = [
+    """
+    CREATE FUNCTION railquake_results_have_cases() RETURNS trigger LANGUAGE plpgsql AS $$
+    DECLARE
+        n_studies integer;
+        n_locked integer;
+        orphan record;
+    BEGIN
+        SELECT count(DISTINCT study_id) INTO n_studies FROM new_results;
+        -- KEY SHARE: a deletion of the study or of its cases waits for this transaction
+        SELECT count(*) INTO n_locked FROM (
+            SELECT 1 FROM studies WHERE id IN (SELECT study_id FROM new_results) FOR KEY SHARE
+        ) AS locked;
+        IF n_locked < n_studies THEN
+            RAISE EXCEPTION 'insert or update on table "results" violates its reference to "cases"'
+                USING ERRCODE = 'foreign_key_violation',
+                      DETAIL = 'The study of a result is not present in table "studies".';
+        END IF;
+        SELECT n.case_id, n.study_id INTO orphan FROM new_results AS n
+        WHERE NOT EXISTS (
+            SELECT 1 FROM cases AS c WHERE c.id = n.case_id AND c.study_id = n.study_id
+        ) LIMIT 1;
+        IF FOUND THEN
+            RAISE EXCEPTION 'insert or update on table "results" violates its reference to "cases"'
+                USING ERRCODE = 'foreign_key_violation',
+                      DETAIL = format('Key (case_id, study_id)=(%s, %s) is not present in '
+                                      'table "cases".', orphan.case_id, orphan.study_id);
+        END IF;
+        RETURN NULL;
+    END $$
+    """,
+    """
+    CREATE TRIGGER results_have_cases AFTER INSERT ON results
+    REFERENCING NEW TABLE AS new_results
+    FOR EACH STATEMENT EXECUTE FUNCTION railquake_results_have_cases()
+    """,
+    """
+    CREATE TRIGGER results_have_cases_after_update AFTER UPDATE ON results
+    REFERENCING NEW TABLE AS new_results
+    FOR EACH STATEMENT EXECUTE FUNCTION railquake_results_have_cases()
+    """,
+    """
+    CREATE FUNCTION railquake_cases_take_their_results() RETURNS trigger LANGUAGE plpgsql AS $$
+    BEGIN
+        -- waits for the transactions storing results of these studies (their KEY SHARE locks);
+        -- a study deleted by this transaction (the cascade from studies) is not locked again
+        PERFORM 1 FROM studies WHERE id IN (SELECT DISTINCT study_id FROM old_cases) FOR UPDATE;
+        DELETE FROM results AS r USING old_cases AS o WHERE r.case_id = o.id;
+        RETURN NULL;
+    END $$
+    """,
+    """
+    CREATE TRIGGER cases_take_their_results AFTER DELETE ON cases
+    REFERENCING OLD TABLE AS old_cases
+    FOR EACH STATEMENT EXECUTE FUNCTION railquake_cases_take_their_results()
+    """,
+    """
+    CREATE FUNCTION railquake_cases_keep_their_ids() RETURNS trigger LANGUAGE plpgsql AS $$
+    BEGIN
+        IF EXISTS (
+            SELECT 1 FROM old_cases AS o JOIN results AS r ON r.case_id = o.id
+            WHERE NOT EXISTS (SELECT 1 FROM new_cases AS n WHERE n.id = o.id)
+        ) THEN
+            RAISE EXCEPTION 'update on table "cases" changes the id of a case with a result'
+                USING ERRCODE = 'foreign_key_violation';
+        END IF;
+        RETURN NULL;
+    END $$
+    """,
+    """
+    CREATE TRIGGER cases_keep_their_ids AFTER UPDATE ON cases
+    REFERENCING OLD TABLE AS old_cases NEW TABLE AS new_cases
+    FOR EACH STATEMENT EXECUTE FUNCTION railquake_cases_keep_their_ids()
+    """,
+]
+
+DOWNGRADE_SQL = [
+    "DROP TRIGGER cases_keep_their_ids ON cases",
+    "DROP FUNCTION railquake_cases_keep_their_ids()",
+    "DROP TRIGGER cases_take_their_results ON cases",
+    "DROP FUNCTION railquake_cases_take_their_results()",
+    "DROP TRIGGER results_have_cases_after_update ON results",
+    "DROP TRIGGER results_have_cases ON results",
+    "DROP FUNCTION railquake_results_have_cases()",
+]
+
+
+def _case_fk_name() -> str | None:
+    for fk in sa.inspect(op.get_bind()).get_foreign_keys("results"):
+        if fk["constrained_columns"] == ["case_id"]:
+            return str(fk["name"])
+    return None
+
+
+def upgrade() -> None:
+    if op.get_bind().dialect.name != "postgresql":
+        return
+    name = _case_fk_name()
+    if name is not None:
+        op.drop_constraint(name, "results", type_="foreignkey")
+    for sql in UPGRADE_SQL:
+        op.execute(sql)
+
+
+def downgrade() -> None:
+    if op.get_bind().dialect.name != "postgresql":
+        return
+    for sql in DOWNGRADE_SQL:
+        op.execute(sql)
+    op.create_foreign_key(FK_NAME, "results", "cases", ["case_id"], ["id"], ondelete="CASCADE")
