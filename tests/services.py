@@ -5,6 +5,7 @@
   and drops it at the end of the session.
 - ``redis_url``: ``RAILQUAKE_TEST_REDIS_URL`` (default ``redis://127.0.0.1:6379/13``) plus a queue
   name of this session's own (``celery_queue``), deleted at the end.
+- ``fresh_pg_url``: the same, for one test.
 - ``sqlite_url``: a migrated SQLite file in the test's temporary directory.
 - ``db_url``: parametrised over SQLite and PostgreSQL (the store tests run on both).
 
@@ -36,6 +37,17 @@ def _unavailable(what: str, exc: BaseException) -> None:
 @pytest.fixture(scope="session")
 def pg_url() -> Iterator[str]:
     """URL of a fresh, migrated PostgreSQL database of this test session."""
+    yield from _pg_database()
+
+
+@pytest.fixture
+def fresh_pg_url() -> Iterator[str]:
+    """URL of a fresh, migrated PostgreSQL database of this test alone (an empty schema, for
+    what depends on the tables' history: the plans a session caches)."""
+    yield from _pg_database()
+
+
+def _pg_database() -> Iterator[str]:
     from sqlalchemy import create_engine, text
     from sqlalchemy.engine import make_url
 

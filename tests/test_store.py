@@ -503,3 +503,37 @@ def test_postgresql_deleting_a_study_waits_for_a_batch_storing_its_results(pg_ur
     with engine.connect() as conn:
         q = text("SELECT count(*) FROM results WHERE study_id = :s")
         assert conn.execute(q, {"s": sid2}).scalar() == 0
+
+
+def test_postgresql_reference_check_is_a_probe_per_row(fresh_pg_url):
+    """The triggers' plans are made once per session: made while ``cases`` was nearly empty
+    (a first study of one case), they must still look each row's case up by its key, not read
+    every case of the study for every row (5-9 s per batch of the benchmark study)."""
+    import time
+
+    from sqlalchemy import text
+
+    factory = db.session_factory(fresh_pg_url)
+    with factory() as s:
+        tiny = execution.create_study(s, "trig5", small(structure={"T_eq": [1.0], "w_s": [100]}))
+        ids = s.scalars(select(Case.id).where(Case.study_id == tiny.id)).all()
+        s.execute(text("ANALYZE cases"))  # the planner knows the table as it is: tiny
+        wb.upsert_results(s, [wb.result_row(i, tiny.id, _FakeResult(1.0), 0.0) for i in ids[:2]])
+        s.commit()  # the check has run, and its plan is cached, with a few cases in the table
+        sid = execution.create_study(s, "trig5", small()).id
+        s.execute(
+            text(
+                "INSERT INTO cases (study_id, idx, batch, model, t_eq, w_s, wave, "
+                "amplitude_gal, period_s) SELECT :s, 100000 + g, 0, 'simplified', 1.0, 100.0, "
+                "'sine', 100.0, g * 0.001 FROM generate_series(1, 40000) AS g"
+            ),
+            {"s": sid},
+        )
+        s.commit()
+        many = s.scalars(select(Case.id).where(Case.study_id == sid, Case.idx >= 100000)).all()
+        rows = [wb.result_row(i, sid, _FakeResult(1.0), 0.0) for i in many[-4000:]]
+        t0 = time.perf_counter()
+        assert wb.upsert_results(s, rows) == 4000
+        s.commit()
+        elapsed = time.perf_counter() - t0
+    assert elapsed < 0.5, f"{elapsed:.2f} s to store 4000 results"  # read per row: 14 s

@@ -15,6 +15,11 @@ batch's worth of rows at 1.6 us a row:
   waits for any transaction still storing results of the study.
 - ``cases_keep_their_ids`` (after UPDATE on ``cases``): a case with results keeps its id.
 
+The functions plan their look-ups as the foreign key does, one primary-key probe per row
+(seq scans, hash and merge joins off, the study compared off-index): a plan made while
+``cases`` was small, and cached by the session, otherwise read every case of the study for
+every row (5-9 s a batch of the benchmark study, measured).
+
 SQLite keeps its foreign key (its check is an index look-up without locks). The model declares
 the foreign key; ``migrations/env.py`` leaves it out of the autogenerate comparison on
 PostgreSQL.
@@ -39,7 +44,8 @@ FK_NAME = "results_case_id_fkey"
 
 UPGRADE_SQL = [
     """
-    CREATE FUNCTION railquake_results_have_cases() RETURNS trigger LANGUAGE plpgsql AS $$
+    CREATE FUNCTION railquake_results_have_cases() RETURNS trigger LANGUAGE plpgsql
+    SET enable_seqscan = off SET enable_hashjoin = off SET enable_mergejoin = off AS $$
     DECLARE
         n_studies integer;
         n_locked integer;
@@ -57,7 +63,9 @@ UPGRADE_SQL = [
         END IF;
         SELECT n.case_id, n.study_id INTO orphan FROM new_results AS n
         WHERE NOT EXISTS (
-            SELECT 1 FROM cases AS c WHERE c.id = n.case_id AND c.study_id = n.study_id
+            -- "+ 0": the case is looked up by its key alone (a plan cached while the table
+            -- was small could pick the study's index and read all its cases for every row)
+            SELECT 1 FROM cases AS c WHERE c.id = n.case_id AND c.study_id + 0 = n.study_id
         ) LIMIT 1;
         IF FOUND THEN
             RAISE EXCEPTION 'insert or update on table "results" violates its reference to "cases"'
@@ -79,7 +87,8 @@ UPGRADE_SQL = [
     FOR EACH STATEMENT EXECUTE FUNCTION railquake_results_have_cases()
     """,
     """
-    CREATE FUNCTION railquake_cases_take_their_results() RETURNS trigger LANGUAGE plpgsql AS $$
+    CREATE FUNCTION railquake_cases_take_their_results() RETURNS trigger LANGUAGE plpgsql
+    SET enable_seqscan = off SET enable_hashjoin = off SET enable_mergejoin = off AS $$
     BEGIN
         -- waits for the transactions storing results of these studies (their KEY SHARE locks);
         -- a study deleted by this transaction (the cascade from studies) is not locked again
@@ -94,7 +103,8 @@ UPGRADE_SQL = [
     FOR EACH STATEMENT EXECUTE FUNCTION railquake_cases_take_their_results()
     """,
     """
-    CREATE FUNCTION railquake_cases_keep_their_ids() RETURNS trigger LANGUAGE plpgsql AS $$
+    CREATE FUNCTION railquake_cases_keep_their_ids() RETURNS trigger LANGUAGE plpgsql
+    SET enable_seqscan = off SET enable_hashjoin = off SET enable_mergejoin = off AS $$
     BEGIN
         IF EXISTS (
             SELECT 1 FROM old_cases AS o JOIN results AS r ON r.case_id = o.id
