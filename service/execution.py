@@ -347,8 +347,14 @@ def cancel_study(session: Session, owner: str, study_id: int) -> Study:
 
 
 def delete_study(session: Session, owner: str, study_id: int) -> None:
-    """Delete a study with its cases and results; commit."""
+    """Delete a study with its cases and results; commit.
+
+    The study's row is locked first (``FOR UPDATE``; a no-op on SQLite, which locks the whole
+    database): a batch storing results of the study is waited for, and one that comes after
+    fails cleanly. Without it the deletion and a storing batch each held a lock the other
+    wanted (batch_starts against the study row): a deadlock on PostgreSQL."""
     get_owned_study(session, owner, study_id)
+    session.execute(select(Study.id).where(Study.id == study_id).with_for_update())
     session.execute(delete(BatchStart).where(BatchStart.study_id == study_id))
     session.execute(delete(ResultRow).where(ResultRow.study_id == study_id))
     session.execute(delete(Case).where(Case.study_id == study_id))

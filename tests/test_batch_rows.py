@@ -92,6 +92,32 @@ def test_other_results_take_the_generic_path():
     assert _same(fast, ref)
 
 
+class _Summary:
+    def __init__(self, **d: object) -> None:
+        self.d = d
+
+    def summary(self) -> dict[str, object]:
+        return dict(self.d)
+
+
+def test_generic_rows_have_plain_column_types():
+    """The generic path sends plain float and int (PostgreSQL's binary COPY takes nothing
+    else), NULL for a numpy NaN as for a float one, and refuses a fractional count."""
+    row = wb._generic_values(
+        1, 2, _Summary(max_disp_m=np.float64("nan"), max_force_N=np.float32(2.5),
+                       n_steps=np.int64(7), newton_iterations=9.0),
+        0.5, None, "v", wb.dumps_summary, None,
+    )  # fmt: skip
+    cols = dict(zip(wb.RESULT_COLUMNS, row, strict=True))
+    assert cols["max_disp_m"] == 0.0 and cols["max_force_n"] == 2.5
+    assert type(cols["max_force_n"]) is float
+    assert (cols["n_steps"], cols["newton_iterations"]) == (7, 9)
+    assert type(cols["n_steps"]) is int and type(cols["newton_iterations"]) is int
+    assert json.loads(cols["summary"]) == {"max_disp_m": None}
+    with pytest.raises(ValueError, match="not a whole number"):
+        wb._generic_values(1, 2, _Summary(n_steps=6000.5), 0.5, None, "v", str, None)
+
+
 @pytest.mark.parametrize(
     "d",
     [

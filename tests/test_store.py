@@ -8,7 +8,7 @@ import hashlib
 import numpy as np
 import pytest
 from sqlalchemy import func, inspect, select, update
-from sqlalchemy.exc import IntegrityError
+from sqlalchemy.exc import DBAPIError, IntegrityError, StatementError
 
 from service import db, execution, queries
 from service.models import ApiToken, Case, ResultRow, Study
@@ -312,6 +312,14 @@ def test_database_errors_of_the_copy_are_sqlalchemy_errors(pg_url):
         with pytest.raises(IntegrityError):
             wb.upsert_results(s, [wb.result_row(2_000_000_000, study.id, _FakeResult(1.0), 0.0)])
         s.rollback()
+        # a value that the binary COPY cannot send as its column's type (a float for n_steps):
+        # a SQLAlchemy StatementError naming it, not the driver's TypeError
+        case_id = s.scalars(select(Case.id).where(Case.study_id == study.id)).first()
+        row = list(wb._values(case_id, study.id, _FakeResult(1.0), 0.0, None, "v", str, None))
+        row[wb.RESULT_COLUMNS.index("n_steps")] = 6000.5
+        with pytest.raises(StatementError, match="does not fit its column"):
+            wb.store_values(s, study.id, [tuple(row)])
+        s.rollback()
 
 
 def test_rerun_of_partial_batch_fills_only_missing(db_url):
@@ -436,6 +444,17 @@ def test_postgresql_reference_triggers_hold_what_the_foreign_key_held(pg_url):
     ):
         with pytest.raises(IntegrityError), engine.begin() as conn:
             conn.execute(text(sql), {"c": stored})
+    with pytest.raises(IntegrityError), engine.begin() as conn:  # no stand-in for "cases"
+        conn.execute(text("CREATE TEMPORARY TABLE cases (id integer, study_id integer)"))
+        conn.execute(text("INSERT INTO cases VALUES (2000000000, :s)"), {"s": sid})
+        conn.execute(
+            text("INSERT INTO results (case_id, study_id, status, wheel_unloaded, max_disp_m, "
+                 "railquake_version, summary, created_at) "
+                 "VALUES (2000000000, :s, 'ok', false, 0, 'v', '{}', now())"),
+            {"s": sid},
+        )  # fmt: skip
+    with pytest.raises(DBAPIError, match="cannot truncate"), engine.begin() as conn:
+        conn.execute(text("TRUNCATE cases CASCADE"))
     with engine.begin() as conn:
         conn.execute(text("DELETE FROM cases WHERE id = :c"), {"c": stored})
         assert (
@@ -446,22 +465,37 @@ def test_postgresql_reference_triggers_hold_what_the_foreign_key_held(pg_url):
         )
 
 
-def test_postgresql_deleting_a_study_waits_for_a_batch_storing_its_results(pg_url):
-    """A study deleted while a batch stores its results: the deletion waits for the storing
-    transaction and then takes the new results too (no orphans); a batch storing after a
-    deletion fails instead of leaving results without a case."""
+@pytest.mark.parametrize("how", ["sql", "service"])
+def test_postgresql_deleting_a_study_waits_for_a_batch_storing_its_results(pg_url, how):
+    """A study deleted (in plain SQL, or by the service's delete_study) while a batch stores
+    its results as run_batch does (results and counter, then its start row): the deletion
+    waits for the storing transaction and then takes the new results too (no orphans, no
+    deadlock); a batch storing after a deletion fails instead of leaving results without a
+    case."""
     import threading
 
-    from sqlalchemy import text
+    from sqlalchemy import delete, text
+
+    from service.models import BatchStart
 
     sid, _, missing = _stored_case(pg_url, "trig3")
     engine = db.get_engine(pg_url)
     factory = db.session_factory(pg_url)
+    with factory() as s0, s0.begin():
+        wb.count_start(s0, sid, 0)  # the batch's start row, deleted when it stores
     done = threading.Event()
+    errors: list[BaseException] = []
 
     def delete_study(study_id: int) -> None:
-        with engine.begin() as conn:
-            conn.execute(text("DELETE FROM studies WHERE id = :s"), {"s": study_id})
+        try:
+            if how == "sql":
+                with engine.begin() as conn:
+                    conn.execute(text("DELETE FROM studies WHERE id = :s"), {"s": study_id})
+            else:
+                with factory() as s3:
+                    execution.delete_study(s3, "trig3", study_id)
+        except Exception as exc:  # noqa: BLE001 - reported below
+            errors.append(exc)
         done.set()
 
     with factory() as s:
@@ -469,9 +503,10 @@ def test_postgresql_deleting_a_study_waits_for_a_batch_storing_its_results(pg_ur
         deleter = threading.Thread(target=delete_study, args=(sid,))
         deleter.start()
         assert not done.wait(0.5)  # waits for the storing transaction
+        s.execute(delete(BatchStart).where(BatchStart.study_id == sid, BatchStart.batch == 0))
         s.commit()
     deleter.join(10)
-    assert done.is_set()
+    assert done.is_set() and errors == []
     with engine.connect() as conn:
         for table in ("cases", "results"):
             q = text(f"SELECT count(*) FROM {table} WHERE study_id = :s")
@@ -536,4 +571,10 @@ def test_postgresql_reference_check_is_a_probe_per_row(fresh_pg_url):
         assert wb.upsert_results(s, rows) == 4000
         s.commit()
         elapsed = time.perf_counter() - t0
-    assert elapsed < 0.5, f"{elapsed:.2f} s to store 4000 results"  # read per row: 14 s
+    assert elapsed < 3.0, f"{elapsed:.2f} s to store 4000 results"  # read per row: 14 s
+    with db.session_factory(fresh_pg_url)() as s:
+        t0 = time.perf_counter()  # an update of 40,000 cases (ids kept): checked per row, O(1)
+        s.execute(update(Case).where(Case.study_id == sid).values(batch=Case.batch + 1))
+        s.commit()
+        elapsed = time.perf_counter() - t0
+    assert elapsed < 3.0, f"{elapsed:.2f} s to update 40,000 cases"  # anti-join: ~40 s

@@ -215,7 +215,7 @@ def _outcome(result: Any) -> tuple[dict[str, Any], str, bool]:
     """(summary with non-finite floats as None, status, wheel_unloaded) of a solver result."""
     summary = result.summary()
     for k, v in summary.items():
-        if v.__class__ is float and (v != v or v == _INF or v == -_INF):
+        if isinstance(v, float) and (v != v or v == _INF or v == -_INF):  # numpy's too
             summary[k] = None
     g = summary.get
     status = str(g("status", "ok"))
@@ -408,7 +408,12 @@ def _generic_values(
 
     def i(key: str) -> int | None:
         v = summary.get(key)
-        return None if v is None else int(v)
+        if v is None:
+            return None
+        n = int(v)
+        if n != v:
+            raise ValueError(f"result: {key} = {v!r} is not a whole number")
+        return n
 
     return (
         int(case_id), int(study_id), status, unloaded, f("max_disp_m") or 0.0,
@@ -487,7 +492,7 @@ def _copy_types() -> tuple[str, ...]:
     table = cast(Table, ResultRow.__table__)
     pg = postgresql.dialect()
     names = (table.c[c].type.compile(dialect=pg).split("(")[0].lower() for c in RESULT_COLUMNS)
-    return tuple("text" if n in ("json", "jsonb") else n for n in names)
+    return tuple("text" if n == "json" else n for n in names)
 
 
 def _copy_insert(session: Session, params: list[tuple[Any, ...]]) -> int:
@@ -500,7 +505,7 @@ def _copy_insert(session: Session, params: list[tuple[Any, ...]]) -> int:
     NOTHING``, which stores only the missing ones (idempotent as the plain insert)."""
     import psycopg
     from psycopg import errors
-    from sqlalchemy.exc import DBAPIError
+    from sqlalchemy.exc import DBAPIError, StatementError
 
     cols = ", ".join(RESULT_COLUMNS)
     types = _copy_types()
@@ -533,6 +538,12 @@ def _copy_insert(session: Session, params: list[tuple[Any, ...]]) -> int:
             n = int(cur.rowcount)
             cur.execute(f"TRUNCATE {_STAGE}")  # the next call in this transaction starts empty
             return n
+    except (TypeError, ValueError, OverflowError) as exc:
+        # a value psycopg cannot send as its column's type (a float for an int4, a naive
+        # datetime for a timestamptz): as SQLAlchemy reports a bad parameter
+        raise StatementError(
+            f"a result value does not fit its column's type: {exc}", "COPY results", None, exc
+        ) from exc
     except psycopg.Error as exc:
         # as SQLAlchemy's own statements raise them (OperationalError: a transient error the
         # callers retry; IntegrityError, ...), not the driver's exceptions

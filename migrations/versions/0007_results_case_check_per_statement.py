@@ -13,7 +13,16 @@ batch's worth of rows at 1.6 us a row:
 - ``cases_take_their_results`` (after DELETE on ``cases``, per statement): the cases' results go
   with them (the foreign key's ON DELETE CASCADE), after an UPDATE lock on their studies, which
   waits for any transaction still storing results of the study.
-- ``cases_keep_their_ids`` (after UPDATE on ``cases``): a case with results keeps its id.
+- ``cases_keep_their_ids`` (before UPDATE OF id on ``cases``, per row, only when the id changes):
+  a case keeps its id (stricter than the foreign key, which let a case without a result change
+  it; railquake never does, and the check needs no lock and no look-up).
+- ``cases_truncated`` (after TRUNCATE on ``cases``): refused while ``results`` has rows, as the
+  foreign key refused it (``TRUNCATE cases, results`` works).
+
+The functions run with ``search_path`` set to the tables' schema (a temporary table named
+``cases`` cannot stand in for the real one). The guarantees hold under READ COMMITTED, the
+isolation railquake's sessions use (a REPEATABLE READ deletion could miss a result committed
+after its snapshot, where the foreign key raised a serialization failure).
 
 The functions plan their look-ups as the foreign key does, one primary-key probe per row
 (seq scans, hash and merge joins off, the study compared off-index): a plan made while
@@ -45,7 +54,7 @@ FK_NAME = "results_case_id_fkey"
 UPGRADE_SQL = [
     """
     CREATE FUNCTION railquake_results_have_cases() RETURNS trigger LANGUAGE plpgsql
-    SET enable_seqscan = off SET enable_hashjoin = off SET enable_mergejoin = off AS $$
+    {settings} AS $$
     DECLARE
         n_studies integer;
         n_locked integer;
@@ -54,7 +63,8 @@ UPGRADE_SQL = [
         SELECT count(DISTINCT study_id) INTO n_studies FROM new_results;
         -- KEY SHARE: a deletion of the study or of its cases waits for this transaction
         SELECT count(*) INTO n_locked FROM (
-            SELECT 1 FROM studies WHERE id IN (SELECT study_id FROM new_results) FOR KEY SHARE
+            SELECT 1 FROM studies WHERE id IN (SELECT study_id FROM new_results)
+            ORDER BY id FOR KEY SHARE
         ) AS locked;
         IF n_locked < n_studies THEN
             RAISE EXCEPTION 'insert or update on table "results" violates its reference to "cases"'
@@ -88,11 +98,12 @@ UPGRADE_SQL = [
     """,
     """
     CREATE FUNCTION railquake_cases_take_their_results() RETURNS trigger LANGUAGE plpgsql
-    SET enable_seqscan = off SET enable_hashjoin = off SET enable_mergejoin = off AS $$
+    {settings} AS $$
     BEGIN
         -- waits for the transactions storing results of these studies (their KEY SHARE locks);
         -- a study deleted by this transaction (the cascade from studies) is not locked again
-        PERFORM 1 FROM studies WHERE id IN (SELECT DISTINCT study_id FROM old_cases) FOR UPDATE;
+        PERFORM 1 FROM studies WHERE id IN (SELECT study_id FROM old_cases)
+        ORDER BY id FOR UPDATE;
         DELETE FROM results AS r USING old_cases AS o WHERE r.case_id = o.id;
         RETURN NULL;
     END $$
@@ -104,26 +115,39 @@ UPGRADE_SQL = [
     """,
     """
     CREATE FUNCTION railquake_cases_keep_their_ids() RETURNS trigger LANGUAGE plpgsql
-    SET enable_seqscan = off SET enable_hashjoin = off SET enable_mergejoin = off AS $$
+    {settings} AS $$
     BEGIN
-        IF EXISTS (
-            SELECT 1 FROM old_cases AS o JOIN results AS r ON r.case_id = o.id
-            WHERE NOT EXISTS (SELECT 1 FROM new_cases AS n WHERE n.id = o.id)
-        ) THEN
-            RAISE EXCEPTION 'update on table "cases" changes the id of a case with a result'
-                USING ERRCODE = 'foreign_key_violation';
+        RAISE EXCEPTION 'update on table "cases" changes the id of case %', OLD.id
+            USING ERRCODE = 'foreign_key_violation',
+                  HINT = 'A case keeps its id (its result refers to it).';
+    END $$
+    """,
+    """
+    CREATE TRIGGER cases_keep_their_ids BEFORE UPDATE OF id ON cases
+    FOR EACH ROW WHEN (OLD.id IS DISTINCT FROM NEW.id)
+    EXECUTE FUNCTION railquake_cases_keep_their_ids()
+    """,
+    """
+    CREATE FUNCTION railquake_cases_truncated() RETURNS trigger LANGUAGE plpgsql
+    {settings} AS $$
+    BEGIN
+        IF EXISTS (SELECT 1 FROM results) THEN
+            RAISE EXCEPTION 'cannot truncate table "cases": table "results" refers to it'
+                USING ERRCODE = 'feature_not_supported',
+                      HINT = 'Truncate table "results" at the same time.';
         END IF;
         RETURN NULL;
     END $$
     """,
     """
-    CREATE TRIGGER cases_keep_their_ids AFTER UPDATE ON cases
-    REFERENCING OLD TABLE AS old_cases NEW TABLE AS new_cases
-    FOR EACH STATEMENT EXECUTE FUNCTION railquake_cases_keep_their_ids()
+    CREATE TRIGGER cases_truncated AFTER TRUNCATE ON cases
+    FOR EACH STATEMENT EXECUTE FUNCTION railquake_cases_truncated()
     """,
 ]
 
 DOWNGRADE_SQL = [
+    "DROP TRIGGER cases_truncated ON cases",
+    "DROP FUNCTION railquake_cases_truncated()",
     "DROP TRIGGER cases_keep_their_ids ON cases",
     "DROP FUNCTION railquake_cases_keep_their_ids()",
     "DROP TRIGGER cases_take_their_results ON cases",
@@ -147,13 +171,36 @@ def upgrade() -> None:
     name = _case_fk_name()
     if name is not None:
         op.drop_constraint(name, "results", type_="foreignkey")
+    # the tables by name in this schema alone (no temporary table can stand in for them), and
+    # the look-ups planned as key probes whatever the tables' size when the plan is cached
+    schema = op.get_bind().execute(sa.text("SELECT current_schema()")).scalar()
+    settings = (
+        f"SET search_path = {schema}, pg_temp "
+        "SET enable_seqscan = off SET enable_hashjoin = off SET enable_mergejoin = off"
+    )
     for sql in UPGRADE_SQL:
-        op.execute(sql)
+        op.execute(sql.replace("{settings}", settings))
 
 
 def downgrade() -> None:
     if op.get_bind().dialect.name != "postgresql":
         return
+    orphans = (
+        op.get_bind()
+        .execute(
+            sa.text(
+                "SELECT count(*) FROM results AS r "
+                "WHERE NOT EXISTS (SELECT 1 FROM cases AS c WHERE c.id = r.case_id)"
+            )
+        )
+        .scalar()
+    )
+    if orphans:
+        raise RuntimeError(
+            f"downgrade 0007: {orphans} results have no case (left by a truncate with the "
+            "triggers disabled?); delete them first: DELETE FROM results AS r WHERE NOT EXISTS "
+            "(SELECT 1 FROM cases AS c WHERE c.id = r.case_id)"
+        )
     for sql in DOWNGRADE_SQL:
         op.execute(sql)
     op.create_foreign_key(FK_NAME, "results", "cases", ["case_id"], ["id"], ondelete="CASCADE")
