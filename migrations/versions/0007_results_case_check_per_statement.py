@@ -86,6 +86,8 @@ UPGRADE_SQL = [
         RETURN NULL;
     END $$
     """,
+    # two triggers of one function: PostgreSQL refuses transition tables on a trigger of more
+    # than one event ("AFTER INSERT OR UPDATE")
     """
     CREATE TRIGGER results_have_cases AFTER INSERT ON results
     REFERENCING NEW TABLE AS new_results
