@@ -12,7 +12,7 @@ import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Annotated, Any, TypeVar
 
 import typer
 
@@ -145,16 +145,23 @@ def _progress_bar():  # type: ignore[no-untyped-def]
     )
 
 
+#: the options of the commands that run a study (``study run``, ``study resume``)
+WorkersOption = Annotated[
+    int | None, typer.Option("--workers", "-w", min=1, help="local processes")
+]
+BrokerOption = Annotated[str | None, typer.Option(help="send the batches to Celery at this broker")]
+DetachOption = Annotated[bool, typer.Option(help="with a broker: submit and return at once")]
+
+
 @study_app.command("run")
 @friendly
 def study_run(
     file: Path = typer.Argument(..., help="study file (.toml or .json)"),
-    workers: int | None = typer.Option(None, "--workers", "-w", min=1, help="local processes"),
-    broker: str | None = typer.Option(None, help="send the batches to Celery at this broker"),
-    detach: bool = typer.Option(False, help="with a broker: submit and return at once"),
+    workers: WorkersOption = None,
+    broker: BrokerOption = None,
+    detach: DetachOption = False,
 ) -> None:
     """Run a study: locally in a process pool, or on Celery workers when a broker is set."""
-    import os
 
     from service import execution
     from service.settings import get_settings
@@ -163,7 +170,7 @@ def study_run(
     st = get_settings()
     defn = load_definition(file)
     url = broker or st.broker_url
-    n_workers = workers or st.local_workers or os.cpu_count() or 1
+    n_workers = st.resolved_local_workers(workers)
     if url:
         from worker.celery_app import check_broker
 
@@ -247,20 +254,19 @@ def _follow(
 @friendly
 def study_resume(
     study_id: int = typer.Argument(..., help="study id"),
-    workers: int | None = typer.Option(None, "--workers", "-w", min=1, help="local processes"),
-    broker: str | None = typer.Option(None, help="send the batches to Celery at this broker"),
-    detach: bool = typer.Option(False, help="with a broker: submit and return at once"),
+    workers: WorkersOption = None,
+    broker: BrokerOption = None,
+    detach: DetachOption = False,
 ) -> None:
     """Compute the missing cases of a cancelled, failed or interrupted study (the results
     stored are kept; a done study has none)."""
-    import os
 
     from service import execution, queries
     from service.settings import get_settings
 
     st = get_settings()
     url = broker or st.broker_url
-    n_workers = workers or st.local_workers or os.cpu_count() or 1
+    n_workers = st.resolved_local_workers(workers)
     with _session() as s:
         info = queries.study_status(s, _owner(), study_id)
         if info.status == "done":

@@ -7,6 +7,7 @@ instance; :func:`reset_settings` drops the cache (tests that change the environm
 
 from __future__ import annotations
 
+import os
 from functools import lru_cache
 from pathlib import Path
 
@@ -70,6 +71,11 @@ class Settings(BaseSettings):
         if self.database_url:
             return self.database_url
         return f"sqlite:///{Path(self.data_dir) / 'railquake.db'}"
+
+    def resolved_local_workers(self, requested: int | None = None) -> int:
+        """The local executor's processes: ``requested`` (``--workers``), else
+        ``local_workers``, else the number of cores."""
+        return requested or self.local_workers or os.cpu_count() or 1
 
 
 @lru_cache(maxsize=1)

@@ -14,7 +14,6 @@ from __future__ import annotations
 import functools
 import gc
 import multiprocessing
-import os
 import signal
 import sys
 import time
@@ -249,7 +248,7 @@ def run_local(
     from service.settings import get_settings
 
     t0 = time.perf_counter()
-    n_workers = workers or get_settings().local_workers or os.cpu_count() or 1
+    n_workers = get_settings().resolved_local_workers(workers)
     if n_workers < 1:
         raise ValueError(f"workers: {workers}; must be >= 1")
     report = LocalReport(study_id, n_workers)
