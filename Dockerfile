@@ -9,13 +9,13 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
     NUMBA_CACHE_DIR=/tmp/numba-cache
 
 WORKDIR /app
-COPY pyproject.toml README.md ./
+COPY pyproject.toml README.md LICENSE ./
 COPY solver ./solver
 COPY worker ./worker
 COPY service ./service
 COPY migrations ./migrations
-COPY examples ./examples
-RUN pip install . && useradd --create-home --uid 10001 railquake
+# the server stack: the API (service), Celery workers (celery), PostgreSQL (postgres)
+RUN pip install '.[all]' && useradd --create-home --uid 10001 railquake
 USER railquake
 
 EXPOSE 8000

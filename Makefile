@@ -21,12 +21,13 @@ $(STAMP): pyproject.toml
 setup: $(STAMP)
 
 demo: $(STAMP)
-	$(PY) -m service.demo
+	$(PY) -m service.cli.demo
 
 lint: $(STAMP)
 	.venv/bin/ruff check .
 	.venv/bin/ruff format --check .
 	.venv/bin/mypy solver service worker
+	.venv/bin/lint-imports
 
 test: lint
 	$(PY) -m pytest -q

@@ -2,13 +2,13 @@
 
 Creates a PostgreSQL database of its own (``RAILQUAKE_TEST_PG_URL``, default
 ``postgresql+psycopg://postgres@127.0.0.1:5432/postgres``, trust auth), migrates it, fills it with
-the cases of ``examples/paper-table1.toml`` and generated results (no solver run: peaks from a
+the cases of the bundled ``paper-table1`` example and generated results (no solver run: peaks from a
 smooth function of the coordinates plus noise, a few derailed/diverged), serves the app with
 uvicorn on 127.0.0.1 and times ``GET /studies/{id}/correlation`` and ``/ratios`` over HTTP
 (median of 20 after 2 warm-ups; target < 100 ms). "cold" is the first request, which computes
-the answer from the database (service.queries); the timed ones are served from the API's result
-cache (service/api/cache.py) after a count of the study's results. The database is dropped at
-the end.
+the answer from the database (service.store.result_grids); the timed ones are served from the
+API's result cache (service/api/cache.py) after a count of the study's results. The database is
+dropped at the end.
 
     .venv/bin/python bench/bench_api.py [--repeat 20]
 """
@@ -40,12 +40,13 @@ def fill(url: str, owner: str) -> tuple[int, int]:
     """Store the Table 1 study with generated results; return (study id, results stored)."""
     from sqlalchemy import insert, select
 
-    from service import db, execution, expansion
-    from service.models import Case, ResultRow, Study
     from service.settings import railquake_version
-    from service.study_schema import load_definition
+    from service.store import db, studies
+    from service.store.models import Case, ResultRow, Study
+    from service.study import expansion
+    from service.study.schema import load_definition
 
-    defn = load_definition(REPO / "examples" / "paper-table1.toml")
+    defn = load_definition(REPO / "service" / "study" / "examples" / "paper-table1.toml")
     coords = expansion.expand(defn)
     rng = np.random.default_rng(1)
     version = railquake_version()
@@ -65,7 +66,7 @@ def fill(url: str, owner: str) -> tuple[int, int]:
         s.add(study)
         s.flush()
         sid = study.id
-        execution.insert_cases(s, sid, coords, [0] * len(coords))
+        studies.insert_cases(s, sid, coords, [0] * len(coords))
         ids = list(s.execute(select(Case.id, Case.idx).where(Case.study_id == sid)))
         id_of = {idx: cid for cid, idx in ids}
         results = []
@@ -126,10 +127,10 @@ def main() -> int:
     try:
         os.environ["RAILQUAKE_DATABASE_URL"] = url
         os.environ.pop("RAILQUAKE_BROKER_URL", None)
-        from service import db
         from service.api.app import create_app
-        from service.api.auth import create_token
         from service.settings import reset_settings
+        from service.store import db
+        from service.store.tokens import create_token
 
         reset_settings()
         db.upgrade(url)
@@ -180,21 +181,21 @@ def main() -> int:
                 worst = max(worst, med)
                 print(f"{ep:46s} {cold:8.1f} {med:10.1f} {p90:8.1f} {size:8d}")
         # the uncached computation behind the endpoints (what a first request pays)
-        from service import queries
+        from service.store.result_grids import correlation_grid, ratio_grid
 
-        print("uncached, service.queries in process (median of 5):")
+        print("uncached, service.store.result_grids in process (median of 5):")
         with db.session_scope(url) as s:
             for label, fn in (
                 (
                     "correlation_grid (all amplitudes)",
-                    lambda: queries.correlation_grid(s, "bench", sid),
+                    lambda: correlation_grid(s, "bench", sid),
                 ),
                 (
                     "correlation_grid (200 gal)",
-                    lambda: queries.correlation_grid(s, "bench", sid, 200.0),
+                    lambda: correlation_grid(s, "bench", sid, 200.0),
                 ),
-                ("ratio_grid (all motions)", lambda: queries.ratio_grid(s, "bench", sid)),
-                ("ratio_grid (L1/G3)", lambda: queries.ratio_grid(s, "bench", sid, "design:L1/G3")),
+                ("ratio_grid (all motions)", lambda: ratio_grid(s, "bench", sid)),
+                ("ratio_grid (L1/G3)", lambda: ratio_grid(s, "bench", sid, "design:L1/G3")),
             ):
                 ts = []
                 for _ in range(5):
@@ -209,7 +210,7 @@ def main() -> int:
         if server is not None:
             server.should_exit = True
             time.sleep(0.3)
-        from service import db
+        from service.store import db
 
         db.dispose_engines()
         with admin.connect() as conn:

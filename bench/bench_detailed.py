@@ -35,14 +35,13 @@ def random_motion(duration: float = 60.0, pga_gal: float = 300.0, seed: int = 1)
     return Motion.from_array(acc, dt, unit="gal", name="random60")
 
 
-def bench(motion: Motion, repeats: int) -> dict[str, float]:
+def bench(motion: Motion, repeats: int) -> dict[str, float | str]:
     st = Structure(T_eq=0.5, w_s=18.0)
     dt = d.default_dt(motion)
     prep = d.prepare(d.assemble(d.Vehicle.shinkansen(), st), dt)
     ag = motion.resampled(dt)
-    d.simulate(prep, ag)  # compile / warm up
+    res = d.simulate(prep, ag)  # compile / warm up
     kern, full = [], []
-    res = None
     for _ in range(repeats):
         t0 = time.process_time()
         res = d.simulate(prep, ag)

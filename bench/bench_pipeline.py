@@ -115,8 +115,8 @@ def _proc_tree_cpu(pid: int) -> float:
 def _measure(url: str, sid: int, wall: float, procs: int, cpu: float) -> dict[str, float]:
     from sqlalchemy import func, select
 
-    from service import db
-    from service.models import Case, ResultRow, Study
+    from service.store import db
+    from service.store.models import Case, ResultRow, Study
 
     with db.session_factory(url)() as s:
         st = s.get(Study, sid)
@@ -153,23 +153,23 @@ def _measure(url: str, sid: int, wall: float, procs: int, cpu: float) -> dict[st
 
 def run_local(workers: int, tmp: Path, rep: int = 0) -> dict[str, float]:
     """The study through the local executor with ``workers`` processes on a fresh SQLite."""
-    from service import db, execution
-    from service.study_schema import parse_definition
+    from service.store import db, studies
+    from service.study.schema import parse_definition
 
     url = f"sqlite:///{tmp / f'local{workers}-{rep}.db'}"
     with db.session_factory(url)() as s:
-        study = execution.create_study(s, "bench", parse_definition(STUDY), workers_hint=workers)
+        study = studies.create_study(s, "bench", parse_definition(STUDY), workers_hint=workers)
         sid = study.id
     t0, c0 = time.perf_counter(), _cpu_children() + _cpu_self()
-    rep = execution.run_local(sid, workers=workers, db_url=url)
+    rep = local.run_local(sid, workers=workers, db_url=url)
     wall, cpu = time.perf_counter() - t0, _cpu_children() + _cpu_self() - c0
     assert rep.status == "done"
     return _measure(url, sid, wall, workers, cpu)
 
 
 def _wait_done(url: str, sid: int, timeout: float) -> None:
-    from service import db
-    from service.models import Study
+    from service.store import db
+    from service.store.models import Study
 
     t0 = time.perf_counter()
     while True:
@@ -193,9 +193,9 @@ def celery_worker(
     from sqlalchemy import create_engine, text
     from sqlalchemy.engine import make_url
 
-    from service import db, execution
-    from service.models import Study
-    from service.study_schema import parse_definition
+    from service.store import db, studies
+    from service.store.models import Study
+    from service.study.schema import parse_definition
 
     admin_url = os.environ.get(
         "RAILQUAKE_BENCH_PG_URL", "postgresql+psycopg://postgres@127.0.0.1:5432/postgres"
@@ -231,10 +231,10 @@ def celery_worker(
         warm_ids = []
         with db.session_factory(url)() as s:
             for _ in range(workers):
-                warm = execution.create_study(s, "bench", parse_definition(WARM))
+                warm = studies.create_study(s, "bench", parse_definition(WARM))
                 warm_ids.append(warm.id)
             for wid in warm_ids:
-                execution.dispatch_celery(s, s.get(Study, wid), broker)
+                dispatch.dispatch_celery(s, s.get(Study, wid), broker)
         for wid in warm_ids:
             _wait_done(url, wid, 120)
         yield url, broker, proc.pid
@@ -253,16 +253,16 @@ def celery_worker(
 
 def run_celery(url: str, broker: str, pid: int, workers: int) -> dict[str, float]:
     """The study through the warmed Celery worker ``pid`` (``workers`` pool processes)."""
-    from service import db, execution
-    from service.models import Study
-    from service.study_schema import parse_definition
+    from service.store import db, studies
+    from service.store.models import Study
+    from service.study.schema import parse_definition
 
     with db.session_factory(url)() as s:
-        study = execution.create_study(s, "bench", parse_definition(STUDY), workers_hint=workers)
+        study = studies.create_study(s, "bench", parse_definition(STUDY), workers_hint=workers)
         sid = study.id
     t0, c0, srv0 = time.time(), _proc_tree_cpu(pid), _server_cpu()
     with db.session_factory(url)() as s:
-        execution.dispatch_celery(s, s.get(Study, sid), broker)
+        dispatch.dispatch_celery(s, s.get(Study, sid), broker)
     _wait_done(url, sid, 1800)
     cpu, srv = _proc_tree_cpu(pid) - c0, _server_cpu() - srv0
     with db.session_factory(url)() as s:

@@ -2,7 +2,7 @@
 
 Steps (each can be skipped):
 
-1. run ``examples/paper-table1.toml`` through the pipeline (``railquake study run``, local
+1. run the bundled ``paper-table1`` study through the pipeline (``railquake study run``, local
    executor, ``--workers`` processes) into its own SQLite file, and record the wall time and
    cases per second (``--study-id N`` reuses a finished study in that file instead);
 2. ``railquake study status / show --correlation --ratios`` into ``OUT/table1-*.txt`` and
@@ -60,7 +60,7 @@ def _cli(args: list[str], env: dict[str, str]) -> str:
 
 
 def run_study(
-    env: dict[str, str], workers: int, study_file: str = "examples/paper-table1.toml"
+    env: dict[str, str], workers: int, study_file: str = "paper-table1"
 ) -> tuple[int, float]:
     """Run the study file (Table 1 by default); return (study id, wall time s)."""
     t0 = time.perf_counter()
@@ -293,8 +293,8 @@ def main() -> None:
     ap.add_argument("--no-fig7", action="store_true")
     ap.add_argument(
         "--study-file",
-        default="examples/paper-table1.toml",
-        help="another study file, e.g. examples/quick.toml to check this script quickly",
+        default="paper-table1",
+        help="another study file or bundled example, e.g. quick to check this script quickly",
     )
     args = ap.parse_args()
     args.db.parent.mkdir(parents=True, exist_ok=True)

@@ -4,12 +4,12 @@ Run ``.venv/bin/python docs/make_design_spectra.py`` to regenerate the file. Eve
 here is described in docs/motions.md ("Target spectra"); the CSV's provenance column repeats it
 row by row.
 
-Source values (DESIGN.md §5, the 5 %-damped spectra of RTRI's standard waves) exist for L2-I and
+Source values (docs/architecture.md §5, the 5 %-damped spectra of RTRI's standard waves) exist for L2-I and
 L2-II on G1 and G3 at T = 0.1 ... 3.0 s, with their PGAs. Everything else is an estimate:
 
 * PGA row: Sa at T = 0.02 s is taken as the PGA (a 50 Hz oscillator follows the ground).
 * T = 4 and 5 s: power-law extrapolation of the 2-3 s slope.
-* G0 = 0.75 x G1 (DESIGN.md §5).
+* G0 = 0.75 x G1 (docs/architecture.md §5).
 * G2 = geometric mean of G1 and G3 (plateau 0.3-0.7 s, between the two).
 * G4-G7: G3 shifted to longer periods by s and scaled by s^-0.75:
   Sa_Gx(T) = s^-0.75 Sa_G3(T / s), s = 1.4 / 2.0 / 2.6 / 3.2, so the peak moves from 0.5 s

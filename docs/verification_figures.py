@@ -1,6 +1,7 @@
 """Print the measured figure of each verification check in docs/verification.md.
 
-Reuses the test helpers (tests/), so the numbers are those the tests assert on.
+Reuses the test helpers (tests/ and tests/solver/) and the reference data in tests/data/, so the
+numbers are those the tests assert on.
 Usage: ``.venv/bin/python docs/verification_figures.py``.
 """
 
@@ -14,9 +15,10 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "tests"))
+# the root first: tests/solver/ must not shadow the solver package (see tests/conftest.py)
+sys.path[:0] = [str(ROOT), str(ROOT / "tests"), str(ROOT / "tests" / "solver")]
 
-from conftest import find_shared_data  # noqa: E402
+from conftest import TEST_DATA  # noqa: E402
 
 from solver import Motion, Structure, run_simplified  # noqa: E402
 from solver.simplified import default_dt  # noqa: E402
@@ -38,7 +40,7 @@ def harmonic() -> None:
 
 
 def elcentro() -> None:
-    data = np.loadtxt(find_shared_data() / "elcentro_chopra.csv", delimiter=",", skiprows=1)
+    data = np.loadtxt(TEST_DATA / "elcentro_chopra.csv", delimiter=",", skiprows=1)
     m = Motion.from_array(data[:, 1], 0.02, unit="g")
     sp = elastic(m.acc, m.dt, sorted(CHOPRA), damping=0.02)
     for T, d in zip(sorted(CHOPRA), sp.sd, strict=True):
@@ -51,15 +53,14 @@ def elcentro() -> None:
 
 def opensees() -> None:
     import test_opensees as t
+    from opensees_reference import DT, peak_stepwise, quiet, random_cases
 
     errs, mus = [], []
-    with t._quiet():
+    with quiet():
         t.ops.logFile(os.devnull, "-noEcho")
-        for s, m in t.random_cases(t.N_CASES):
-            res = run_simplified(s, m, dt=t.DT)
-            errs.append(
-                abs(res.max_disp_m / t.opensees_peak(s.M, s.K1, s.P_y, s.c, m.acc, t.DT) - 1)
-            )
+        for s, m in random_cases(t.N_CASES):
+            res = run_simplified(s, m, dt=DT)
+            errs.append(abs(res.max_disp_m / peak_stepwise(t.ops, s, m.acc, DT) - 1))
             mus.append(res.max_disp_m / s.d_y)
         t.ops.wipe()
     mus = np.array(mus)

@@ -1,6 +1,6 @@
 """Alembic environment of railquake: the URL comes from the settings (RAILQUAKE_DATABASE_URL).
 
-``service.db.upgrade`` passes an open connection in ``config.attributes["connection"]``; the
+``service.store.db.upgrade`` passes an open connection in ``config.attributes["connection"]``; the
 command-line ``alembic -c migrations/alembic.ini upgrade head`` builds one from the settings.
 On PostgreSQL the migration takes a transaction-level advisory lock first, so that several
 processes upgrading at once (workers starting together) run it one after the other.
@@ -13,8 +13,7 @@ from logging.config import fileConfig
 from alembic import context
 from sqlalchemy import create_engine, text
 
-from service.db import include_object_for
-from service.models import Base
+from service.store.models import Base
 
 config = context.config
 if config.config_file_name is not None and not config.attributes.get("connection"):
@@ -38,7 +37,6 @@ def _run(connection) -> None:
         connection=connection,
         target_metadata=target_metadata,
         render_as_batch=connection.dialect.name == "sqlite",
-        include_object=include_object_for(connection.dialect.name),
     )
     with context.begin_transaction():
         if connection.dialect.name == "postgresql":

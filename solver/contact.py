@@ -81,12 +81,24 @@ NAUX = 36
 
 
 @njit(cache=True, fastmath={"nsz", "arcp", "contract", "reassoc"})
-def element_forces(e, ed, eoff, par, P, S, T, s, aux):
+def element_forces(  # noqa: C901  (numba, called in every Newton iteration; see the docstring)
+    e: np.ndarray,
+    ed: np.ndarray,
+    eoff: np.ndarray,
+    par: np.ndarray,
+    P: np.ndarray,
+    S: np.ndarray,
+    T: np.ndarray,
+    s: np.ndarray,
+    aux: np.ndarray,
+) -> None:
     """Internal element forces ``s`` (N, N m) at coordinates ``e`` (m, rad) and rates ``ed``.
 
     ``eoff``: reference (static) values of the stopper coordinates; ``par``: parameters
     (layout ``C_*``); ``P, S, T``: hysteresis parameters, committed and trial states of the
-    structure spring. Fills ``aux`` (layout ``A_*``). Allocates nothing.
+    structure spring. Fills ``aux`` (layout ``A_*``). Allocates nothing. One function on
+    purpose: the per-wheel loops share the wheel loads and the parameters read once at the top,
+    and it runs inside the detailed kernel's inner loop (~3 times a step).
     """
     Q0 = par[C_Q0]
     G = par[C_G]
@@ -191,7 +203,8 @@ def element_forces(e, ed, eoff, par, P, S, T, s, aux):
 
 
 @njit(cache=True)
-def _gap_spring(x, gap, k):
+def _gap_spring(x: float, gap: float, k: float) -> float:
+    """Force of a bilinear gap spring (stiffness ``k`` beyond ``|x| > gap``), signed like x."""
     over = abs(x) - gap
     if over <= 0.0:
         return 0.0

@@ -43,6 +43,7 @@ from pathlib import Path
 
 import numpy as np
 
+from solver.arrays import FloatArray
 from solver.motion import Motion
 from solver.spectrum import sa_only
 from solver.units import GAL
@@ -102,13 +103,13 @@ class Target:
 
     level: str
     ground: str
-    periods: np.ndarray
-    sa_gal: np.ndarray
+    periods: FloatArray
+    sa_gal: FloatArray
     provenance: tuple[str, ...]
 
-    def at(self, periods: np.ndarray) -> np.ndarray:
+    def at(self, periods: np.ndarray) -> FloatArray:
         """Target Sa (gal) at ``periods`` (s): log-log interpolation, constant beyond the ends."""
-        p = np.asarray(periods, dtype=float)
+        p = np.asarray(periods, dtype=np.float64)
         return np.exp(
             np.interp(np.log(p), np.log(self.periods), np.log(self.sa_gal)),
         )
@@ -203,8 +204,9 @@ class BaselineCorrector:
         n = weight.size
         x = np.linspace(-1.0, 1.0, n)
         self.dt = dt
-        self.shapes = np.array(
-            [weight * np.polynomial.legendre.Legendre.basis(k)(x) for k in range(BASELINE_TERMS)]
+        self.shapes: FloatArray = np.array(
+            [weight * np.polynomial.legendre.Legendre.basis(k)(x) for k in range(BASELINE_TERMS)],
+            dtype=np.float64,
         )
         vs, us = zip(*(integrate(s, dt) for s in self.shapes), strict=True)
         self.U = np.array(us)  # K x n: displacement of each shape
@@ -215,7 +217,7 @@ class BaselineCorrector:
         self.kkt[:K, K:] = a.T
         self.kkt[K:, :K] = a
 
-    def __call__(self, acc: np.ndarray) -> np.ndarray:
+    def __call__(self, acc: FloatArray) -> FloatArray:
         """The corrected acceleration (m/s^2; a new array)."""
         v0, u0 = integrate(acc, self.dt)
         rhs = np.concatenate((self.U @ u0, [v0[-1], u0[-1]]))
@@ -223,7 +225,7 @@ class BaselineCorrector:
         return acc - c @ self.shapes
 
 
-def baseline_correct(acc: np.ndarray, dt: float, weight: np.ndarray) -> np.ndarray:
+def baseline_correct(acc: FloatArray, dt: float, weight: np.ndarray) -> FloatArray:
     """One-off :class:`BaselineCorrector` (m/s^2 in and out, dt in s)."""
     return BaselineCorrector(weight, dt)(acc)
 
@@ -239,12 +241,12 @@ def d5_95(acc: np.ndarray, dt: float) -> float:
 
 
 def _envelope_step(
-    acc: np.ndarray, w: np.ndarray, kernel: np.ndarray, strength: float
-) -> np.ndarray:
+    acc: FloatArray, w: FloatArray, kernel: FloatArray, strength: float
+) -> FloatArray:
     """Pull the running RMS of ``acc`` towards the envelope ``w``: by the fraction
     ``strength`` of the way in log (0.5 = half-way)."""
     ms = np.convolve(acc * acc, kernel, mode="same")
-    cur = np.sqrt(np.maximum(ms, 1e-12 * ms.max()))
+    cur = np.sqrt(np.maximum(ms, 1e-12 * float(ms.max())))
     goal = w * math.sqrt(float(np.sum(acc * acc)) / float(np.sum(w * w)))
     return acc * (goal / cur) ** strength
 
@@ -309,7 +311,7 @@ def misfit(name: str, acc: np.ndarray, periods: np.ndarray = CHECK_PERIODS) -> f
     return float(np.max(np.abs(sa / target(name).at(periods) - 1.0)))
 
 
-def generate(name: str) -> tuple[np.ndarray, dict]:
+def generate(name: str) -> tuple[np.ndarray, dict[str, float]]:
     """Generate design motion ``name`` (no cache). Returns (acc in m/s^2, info dict).
 
     Up to :data:`TRIALS` deterministic seeds are tried in turn; the first whose misfit over
@@ -374,10 +376,10 @@ def _cache_path(name: str) -> Path:
     return cache_dir() / "design" / f"{name.replace('/', '_')}-{cache_key(name)[:20]}.npz"
 
 
-_MEMO: dict[str, tuple[np.ndarray, dict]] = {}  # cache key -> (acc, info), this process
+_MEMO: dict[str, tuple[np.ndarray, dict[str, float]]] = {}  # cache key -> (acc, info), this process
 
 
-def _load_or_generate(name: str) -> tuple[np.ndarray, dict]:
+def _load_or_generate(name: str) -> tuple[np.ndarray, dict[str, float]]:
     key = cache_key(name)
     if key in _MEMO:
         return _MEMO[key]
@@ -387,7 +389,7 @@ def _load_or_generate(name: str) -> tuple[np.ndarray, dict]:
     return acc, info
 
 
-def _load_or_generate_disk(name: str) -> tuple[np.ndarray, dict]:
+def _load_or_generate_disk(name: str) -> tuple[np.ndarray, dict[str, float]]:
     path = _cache_path(name)
     if path.is_file():
         try:

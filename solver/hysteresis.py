@@ -11,7 +11,7 @@ isotropic hardening)
     Elastic with K1 between the two bounding lines f = K2 d +/- P_y (1 - K2/K1); on a bounding
     line the tangent is K2. There is no cap: the post-yield branch never ends.
 
-``standard`` (peak-oriented degrading tri-linear, Clough/Takeda family; DESIGN.md §4.1)
+``standard`` (peak-oriented degrading tri-linear, Clough/Takeda family; docs/architecture.md §4.1)
     1. Skeleton, symmetric: K1 up to the yield point (d_y, P_y), K2 = K1/10 up to the maximum
        point (d_m, P_m), K3 = K1 * 1e-3 beyond. The response follows the skeleton whenever the
        displacement exceeds the peak reached so far on that side.
@@ -74,6 +74,11 @@ _F = TypeVar("_F", bound=Callable[..., Any])
 def _kernel(fn: _F) -> _F:
     """``njit(**_KERNEL)``, typed as the identity so that callers keep ``fn``'s signature."""
     return cast(_F, _njit(**_KERNEL)(fn))
+
+
+def _inline_kernel(fn: _F) -> _F:
+    """``njit(inline="always", **_KERNEL)``: compiled into its caller; typed as :func:`_kernel`."""
+    return cast(_F, _njit(inline="always", **_KERNEL)(fn))
 
 
 LINEAR, BILINEAR, STANDARD = 0, 1, 2
@@ -179,11 +184,15 @@ def _push(
     T[i_n] = n + 1
 
 
-@_njit(inline="always", **_KERNEL)
-def _trial_standard(
+@_inline_kernel
+def _trial_standard(  # noqa: C901  (numba, inlined into every solver step; see the docstring)
     P: np.ndarray, S: np.ndarray, T: np.ndarray, d_new: float
 ) -> tuple[float, float]:
-    """The standard rule's part of :func:`trial` (T's header already copied from S)."""
+    """The standard rule's part of :func:`trial` (T's header already copied from S).
+
+    One function on purpose: it is inlined into the Newton loop of both models, and rules 2, 4,
+    3 and 1 hand the path (x, y, the tangent, the memory count) on from one to the next.
+    """
     K1 = P[P_K1]
     k = K1
     d = S[S_D]

@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from solver.arrays import FloatArray
 from solver.units import GAL, acc_factor
 
 #: default sine periods of the paper's Table 1: 80 values geometrically spaced over 0.2-8.0 s
@@ -26,7 +27,7 @@ class Motion:
         meta: free-form metadata (sine period, amplitude, source format, ...).
     """
 
-    acc: np.ndarray
+    acc: FloatArray
     dt: float
     name: str = ""
     meta: dict[str, Any] = field(default_factory=dict)
@@ -119,9 +120,9 @@ class Motion:
         return (self.n - 1) * self.dt
 
     @property
-    def time(self) -> np.ndarray:
+    def time(self) -> FloatArray:
         """Sample times, s."""
-        return np.arange(self.n) * self.dt
+        return np.arange(self.n, dtype=np.float64) * self.dt
 
     @property
     def pga_gal(self) -> float:
@@ -132,14 +133,14 @@ class Motion:
         """A copy with accelerations multiplied by ``factor`` (dimensionless)."""
         return Motion(self.acc * factor, self.dt, self.name if name is None else name, self.meta)
 
-    def resampled(self, dt: float) -> np.ndarray:
+    def resampled(self, dt: float) -> FloatArray:
         """Acceleration (m/s^2) linearly interpolated at steps of ``dt`` s over the duration."""
         if not (math.isfinite(dt) and dt > 0):
             raise ValueError(f"dt: {dt!r} s; the solver step must be a finite number > 0 s")
         n = int(math.floor(self.duration / dt + 1e-9)) + 1
         if abs(dt - self.dt) < 1e-12 * self.dt:
             return np.array(self.acc[:n])
-        return np.interp(np.arange(n) * dt, self.time, self.acc)
+        return np.interp(np.arange(n, dtype=np.float64) * dt, self.time, self.acc)
 
 
 def sine_suite(

@@ -165,17 +165,14 @@ def _finish(
 
 
 # ---------------------------------------------------------------------------- formats
-def _parse_at2(lines: list[str], name: str, unit: str | None) -> Motion:
-    if len(lines) < 4:
-        raise ValueError(
-            f"line {len(lines) + 1}: the PEER .AT2 header has 4 lines "
-            "(title, event, units, NPTS/DT)"
-        )
-    head = lines[2].upper()
+def _at2_unit(line: str, unit: str | None) -> str:
+    """The acceleration unit (solver.units name) declared on line 3 of a PEER .AT2 file;
+    ``unit``, if given, must agree with it."""
+    head = line.upper()
     m = re.search(r"UNITS\s+OF\s+(\S+)", head)
     if "ACCELERATION" not in head or not m:
         raise ValueError(
-            f"line 3: expected 'ACCELERATION TIME SERIES IN UNITS OF G', found {lines[2].strip()!r}"
+            f"line 3: expected 'ACCELERATION TIME SERIES IN UNITS OF G', found {line.strip()!r}"
         )
     try:
         file_unit = normalize_unit(m.group(1).rstrip(".,"))
@@ -185,11 +182,17 @@ def _parse_at2(lines: list[str], name: str, unit: str | None) -> Motion:
         ) from None
     if unit is not None and normalize_unit(unit) != file_unit:
         raise ValueError(f"unit: {unit!r} given, but line 3 of the .AT2 file says {m.group(1)}")
-    m4 = re.search(r"NPTS\s*=\s*(\d+)\s*,?\s*DT\s*=\s*([-+0-9.EeDd]+)", lines[3], re.I)
+    return file_unit
+
+
+def _at2_npts_dt(line: str) -> tuple[int, float]:
+    """NPTS and DT (s) from line 4 of a PEER .AT2 file (``NPTS= n, DT= dt SEC`` or the older
+    ``n dt NPTS, DT``)."""
+    m4 = re.search(r"NPTS\s*=\s*(\d+)\s*,?\s*DT\s*=\s*([-+0-9.EeDd]+)", line, re.I)
     if m4 is None:
-        m4 = re.match(r"\s*(\d+)\s+([-+0-9.EeDd]+)\s+NPTS\s*,\s*DT", lines[3], re.I)
+        m4 = re.match(r"\s*(\d+)\s+([-+0-9.EeDd]+)\s+NPTS\s*,\s*DT", line, re.I)
     if m4 is None:
-        raise ValueError(f"line 4: expected 'NPTS= <n>, DT= <dt> SEC', found {lines[3].strip()!r}")
+        raise ValueError(f"line 4: expected 'NPTS= <n>, DT= <dt> SEC', found {line.strip()!r}")
     npts = int(m4.group(1))
     try:
         dt = float(m4.group(2).replace("D", "E").replace("d", "e"))
@@ -199,12 +202,16 @@ def _parse_at2(lines: list[str], name: str, unit: str | None) -> Motion:
         raise ValueError(f"line 4: DT = {m4.group(2)}; expected a time step > 0 s")
     if npts > MAX_SAMPLES:
         raise ValueError(f"line 4: NPTS = {npts}; at most {MAX_SAMPLES} samples are allowed")
-    entries = _data_lines(lines, 4)
-    last = entries[-1][0] if entries else 4
     if npts == 0:
         raise ValueError("line 4: NPTS = 0; expected at least 2 samples")
+    return npts, dt
+
+
+def _at2_values(entries: list[tuple[int, str]], npts: int) -> np.ndarray:
+    """The ``npts`` values of an .AT2 file's data lines; too many or too few is an error."""
+    last = entries[-1][0] if entries else 4
     try:
-        vals, counts = _block(entries, npts)
+        vals, _ = _block(entries, npts)
     except ValueError as exc:
         if "more than" not in str(exc):
             raise
@@ -215,6 +222,19 @@ def _parse_at2(lines: list[str], name: str, unit: str | None) -> Motion:
         raise ValueError(
             f"line {last}: file ends after {vals.size} values; line 4 declares NPTS = {npts}"
         )
+    return vals
+
+
+def _parse_at2(lines: list[str], name: str, unit: str | None) -> Motion:
+    if len(lines) < 4:
+        raise ValueError(
+            f"line {len(lines) + 1}: the PEER .AT2 header has 4 lines "
+            "(title, event, units, NPTS/DT)"
+        )
+    file_unit = _at2_unit(lines[2], unit)
+    npts, dt = _at2_npts_dt(lines[3])
+    entries = _data_lines(lines, 4)
+    vals = _at2_values(entries, npts)
     meta = {
         "kind": "record",
         "source_format": "at2",
@@ -223,7 +243,7 @@ def _parse_at2(lines: list[str], name: str, unit: str | None) -> Motion:
         "event": lines[1].strip(),
         "npts": npts,
     }
-    return _finish(vals, dt, file_unit, name, meta, last)
+    return _finish(vals, dt, file_unit, name, meta, entries[-1][0] if entries else 4)
 
 
 def _parse_knet(lines: list[str], name: str, unit: str | None) -> Motion:

@@ -1,4 +1,4 @@
-"""Simplified model (DESIGN.md §4.2): the train as a rigid mass on the structure SDOF.
+"""Simplified model (docs/architecture.md §4.2): the train as a rigid mass on the structure SDOF.
 
 One DOF of mass M_s + M_t, the structure's hysteretic spring and its dashpot, integrated by
 Newmark's average-acceleration method (beta = 1/4, gamma = 1/2) with Newton iterations.
@@ -25,8 +25,23 @@ NEWTON_SWITCH = 12  # after this many full-Newton iterations, use the initial st
 OK, DIVERGED = 0, 3
 
 
+#: what :func:`sdof_kernel` returns: status, steps, max |u|, final u, max |abs acc|, max |f|,
+#: iterations, and the input, kinetic, damping and hysteretic energies
+KernelOutput = tuple[int, int, float, float, float, float, int, float, float, float, float]
+
+
 @njit(cache=True)
-def sdof_kernel(ag, dt, m, c, P, tol, max_iter, rec, hist):
+def sdof_kernel(
+    ag: np.ndarray,
+    dt: float,
+    m: float,
+    c: float,
+    P: np.ndarray,
+    tol: float,
+    max_iter: int,
+    rec: bool,
+    hist: np.ndarray,
+) -> KernelOutput:
     """Integrate m u'' + c u' + f(u) = -m ag(t) from rest.
 
     ag: ground acceleration at the solver steps, m/s^2; dt: step, s; m: kg; c: N s/m;

@@ -11,12 +11,14 @@ ductility, by bisection on the yield strength.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from numba import njit
 
+from solver.arrays import FloatArray
 from solver.units import G
 
 
@@ -28,30 +30,39 @@ class Spectrum:
     acceleration (m/s^2), ``psv`` = omega Sd (m/s) and ``psa`` = omega^2 Sd (m/s^2).
     """
 
-    periods: np.ndarray
+    periods: FloatArray
     damping: float
-    sd: np.ndarray
-    sv: np.ndarray
-    sa: np.ndarray
+    sd: FloatArray
+    sv: FloatArray
+    sa: FloatArray
 
     @property
-    def psv(self) -> np.ndarray:
+    def psv(self) -> FloatArray:
         """Pseudo-velocity omega Sd, m/s."""
         return 2 * np.pi / self.periods * self.sd
 
     @property
-    def psa(self) -> np.ndarray:
+    def psa(self) -> FloatArray:
         """Pseudo-acceleration omega^2 Sd, m/s^2."""
         return (2 * np.pi / self.periods) ** 2 * self.sd
 
     @property
-    def sa_gal(self) -> np.ndarray:
+    def sa_gal(self) -> FloatArray:
         """Absolute acceleration, gal."""
         return self.sa * 100.0
 
 
 @njit(cache=True)
-def _nigam_jennings(ag, dt, periods, zeta, sd, sv, sa):
+def _nigam_jennings(
+    ag: np.ndarray,
+    dt: float,
+    periods: np.ndarray,
+    zeta: float,
+    sd: np.ndarray,
+    sv: np.ndarray,
+    sa: np.ndarray,
+) -> None:
+    """Peaks |x|, |v|, |acc| of each period's SDOF into ``sd``, ``sv``, ``sa`` (exact steps)."""
     n = ag.size
     for j in range(periods.size):
         w = 2.0 * math.pi / periods[j]
@@ -135,22 +146,30 @@ class InelasticSpectrum:
     ``k_elastic`` = omega^2 max|u_elastic| / g, the strength that keeps the SDOF elastic.
     """
 
-    periods: np.ndarray
+    periods: FloatArray
     ductility: float
     damping: float
     hysteresis: str
-    k_hy: np.ndarray
-    disp_m: np.ndarray
-    achieved: np.ndarray
-    k_elastic: np.ndarray
+    k_hy: FloatArray
+    disp_m: FloatArray
+    achieved: FloatArray
+    k_elastic: FloatArray
 
     @property
-    def yield_acc_gal(self) -> np.ndarray:
+    def yield_acc_gal(self) -> FloatArray:
         """Required yield acceleration k_hy g, gal."""
         return self.k_hy * G * 100.0
 
 
-def _peak_disp(ag, dt, omega, zeta, k, kind, k_hmax_ratio):
+def _peak_disp(
+    ag: FloatArray,
+    dt: float,
+    omega: float,
+    zeta: float,
+    k: float,
+    kind: str,
+    k_hmax_ratio: float,
+) -> float:
     """Peak |u| (m) of a unit-mass SDOF with yield coefficient k under ag (m/s^2)."""
     from solver import hysteresis as hy
     from solver.simplified import MAX_ITER, TOL, sdof_kernel
@@ -161,6 +180,57 @@ def _peak_disp(ag, dt, omega, zeta, k, kind, k_hmax_ratio):
     if out[0] != 0:
         raise RuntimeError(f"SDOF did not converge (T = {2 * math.pi / omega:.3g} s, k = {k:.3g})")
     return out[2]
+
+
+def _check_inelastic_args(
+    ag0: FloatArray,
+    dt: float,
+    ps: FloatArray,
+    ductility: float,
+    damping: float,
+    hysteresis: str,
+    k_hmax_ratio: float,
+    rtol: float,
+) -> float:
+    """Validate the arguments of :func:`constant_ductility`; returns the ductility mu."""
+    if ps.size == 0 or not np.all(np.isfinite(ps)) or np.any(ps <= 0):
+        raise ValueError("periods: need at least one finite period > 0 s")
+    elastic(ag0, dt, ps[:1], damping)  # validates acc, dt and damping
+    mu = float(ductility)
+    if not (math.isfinite(mu) and mu >= 1.0):
+        raise ValueError(f"ductility: {ductility!r}; must be a finite number >= 1")
+    if hysteresis not in ("standard", "bilinear", "linear"):
+        raise ValueError(
+            f"hysteresis: unknown type {hysteresis!r}; allowed: standard, bilinear, linear"
+        )
+    if not (math.isfinite(k_hmax_ratio) and k_hmax_ratio >= 1.0):
+        raise ValueError(f"k_hmax_ratio: {k_hmax_ratio!r}; must be >= 1 (maximum >= yield)")
+    if not (0 < rtol < 0.5):
+        raise ValueError(f"rtol: {rtol!r}; must be in (0, 0.5)")
+    return mu
+
+
+def _largest_strength(
+    mu_of: Callable[[float], float], ke: float, mu: float, rtol: float, T: float
+) -> tuple[float, float]:
+    """The largest yield coefficient k whose ductility ``mu_of(k)`` reaches ``mu``, and that
+    ductility: scanned down from the elastic strength ``ke`` by factors 0.85, then bisected
+    (geometrically) to relative width ``rtol``."""
+    hi, lo = ke, ke * 0.85
+    m_lo = mu_of(lo)
+    while m_lo < mu:
+        hi, lo = lo, lo * 0.85
+        if lo < ke * 1e-4:
+            raise RuntimeError(f"T = {T:g} s: ductility {mu} not reached above k = {lo:g}")
+        m_lo = mu_of(lo)
+    while hi / lo - 1.0 > rtol:
+        mid = math.sqrt(hi * lo)
+        m_mid = mu_of(mid)
+        if m_mid >= mu:
+            lo, m_lo = mid, m_mid
+        else:
+            hi = mid
+    return lo, m_lo
 
 
 def constant_ductility(
@@ -188,20 +258,7 @@ def constant_ductility(
     """
     ag0 = np.ascontiguousarray(acc_m_s2, dtype=np.float64).ravel()
     ps = np.atleast_1d(np.asarray(periods, dtype=np.float64))
-    if ps.size == 0 or not np.all(np.isfinite(ps)) or np.any(ps <= 0):
-        raise ValueError("periods: need at least one finite period > 0 s")
-    elastic(ag0, dt, ps[:1], damping)  # validates acc, dt and damping
-    mu = float(ductility)
-    if not (math.isfinite(mu) and mu >= 1.0):
-        raise ValueError(f"ductility: {ductility!r}; must be a finite number >= 1")
-    if hysteresis not in ("standard", "bilinear", "linear"):
-        raise ValueError(
-            f"hysteresis: unknown type {hysteresis!r}; allowed: standard, bilinear, linear"
-        )
-    if not (math.isfinite(k_hmax_ratio) and k_hmax_ratio >= 1.0):
-        raise ValueError(f"k_hmax_ratio: {k_hmax_ratio!r}; must be >= 1 (maximum >= yield)")
-    if not (0 < rtol < 0.5):
-        raise ValueError(f"rtol: {rtol!r}; must be in (0, 0.5)")
+    mu = _check_inelastic_args(ag0, dt, ps, ductility, damping, hysteresis, k_hmax_ratio, rtol)
     t_in = np.arange(ag0.size) * dt
     k_out, d_out, a_out, ke_out = (np.empty(ps.size) for _ in range(4))
     for j, T in enumerate(ps):
@@ -213,27 +270,13 @@ def constant_ductility(
         ke = w * w * u_el / G
         ke_out[j] = ke
 
-        def mu_of(k, ag=ag, h=h, w=w):
+        def mu_of(k: float, ag: FloatArray = ag, h: float = h, w: float = w) -> float:
             return _peak_disp(ag, h, w, damping, k, hysteresis, k_hmax_ratio) * w * w / (k * G)
 
         if hysteresis == "linear" or mu <= 1.0:
             k, m_k = ke / mu, mu
         else:
-            hi, lo = ke, ke * 0.85
-            m_lo = mu_of(lo)
-            while m_lo < mu:
-                hi, lo = lo, lo * 0.85
-                if lo < ke * 1e-4:
-                    raise RuntimeError(f"T = {T:g} s: ductility {mu} not reached above k = {lo:g}")
-                m_lo = mu_of(lo)
-            while hi / lo - 1.0 > rtol:
-                mid = math.sqrt(hi * lo)
-                m_mid = mu_of(mid)
-                if m_mid >= mu:
-                    lo, m_lo = mid, m_mid
-                else:
-                    hi = mid
-            k, m_k = lo, m_lo
+            k, m_k = _largest_strength(mu_of, ke, mu, rtol, float(T))
         k_out[j] = k
         a_out[j] = m_k
         d_out[j] = m_k * k * G / (w * w)
@@ -242,7 +285,15 @@ def constant_ductility(
 
 # ---------------------------------------------------------------------------- Sa only
 @njit(cache=True)
-def _sa_kernel(ag, dt, periods, zeta, coef, state, sa):
+def _sa_kernel(
+    ag: np.ndarray,
+    dt: float,
+    periods: np.ndarray,
+    zeta: float,
+    coef: np.ndarray,
+    state: np.ndarray,
+    sa: np.ndarray,
+) -> None:
     """Sa over all periods at once: time outer, periods inner (independent, SIMD-friendly).
 
     ``coef`` (10, np) and ``state`` (4, np) are work arrays supplied by the caller.

@@ -1,4 +1,4 @@
-"""Static analyses of the detailed vehicle (DESIGN.md §4.4, the paper's §3.1 and Fig. 5).
+"""Static analyses of the detailed vehicle (docs/architecture.md §4.4, the paper's §3.1 and Fig. 5).
 
 The car stands on a rigid structure (k_hy = 10, T_eq = 0.001 s, linear). Inside the flange gap
 the only lateral wheel-rail force is velocity-dependent creep, so both analyses are slow
@@ -20,12 +20,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from solver import detailed
+from solver.result import DetailedResult
 from solver.structure import Structure
 from solver.units import G
 from solver.vehicle import Vehicle
 
 #: the rigid structure of the paper's static analyses
-RIGID = dict(T_eq=0.001, w_s=100.0, k_hy=10.0, k_hmax=10.0, hysteresis="linear")
+RIGID = Structure(T_eq=0.001, w_s=100.0, k_hy=10.0, k_hmax=10.0, hysteresis="linear")
 
 
 @dataclass
@@ -61,17 +62,29 @@ def _first(mask: np.ndarray) -> int:
     return int(idx[0]) if idx.size else -1
 
 
-def _run(vehicle, ag, dt, keep_on_track, stop_on_unload):
+def _run(
+    vehicle: Vehicle | None,
+    ag: np.ndarray,
+    dt: float,
+    keep_on_track: bool,
+    stop_on_unload: bool,
+) -> tuple[DetailedResult, dict[str, np.ndarray]]:
+    """The recorded detailed run of the car on :data:`RIGID` under ``ag`` (m/s^2, step dt s):
+    the result and its history."""
     vehicle = Vehicle.shinkansen() if vehicle is None else vehicle
     if not isinstance(vehicle, Vehicle):
         raise ValueError("vehicle: expected a solver.Vehicle or None")
-    model = detailed.assemble(vehicle, Structure(**RIGID), keep_on_track=keep_on_track)
+    model = detailed.assemble(vehicle, RIGID, keep_on_track=keep_on_track)
     prep = detailed.prepare(model, dt)
-    return detailed.simulate(prep, ag, record=True, stop_on_unload=stop_on_unload)
+    res = detailed.simulate(prep, ag, record=True, stop_on_unload=stop_on_unload)
+    if res.history is None:  # pragma: no cover - record=True always returns a history
+        raise RuntimeError("the detailed run returned no history")
+    return res, res.history
 
 
-def _curve(res, ag, sign):
-    h = res.history
+def _curve(
+    res: DetailedResult, h: dict[str, np.ndarray], ag: np.ndarray, sign: float
+) -> StaticCurve:
     n = h["t"].size
     k = sign * h["acc_carbody_abs"] / G
     kg = sign * ag[:n] / G
@@ -80,7 +93,7 @@ def _curve(res, ag, sign):
     il = _first(np.abs(h["lateral_stopper_force"]) > 0.0)
     iv = _first(np.abs(h["vertical_stopper_force"]) > 0.0)
 
-    def at(i):
+    def at(i: int) -> float:
         return float(abs(k[i])) if i >= 0 else math.nan
 
     return StaticCurve(
@@ -123,8 +136,8 @@ def pushover(
     kg = np.cumsum(rate_t) * dt
     kg = np.minimum(kg, max_coefficient)
     ag = kg * G
-    res = _run(vehicle, ag, dt, keep_on_track, stop_on_unload=not keep_on_track)
-    return _curve(res, ag, 1.0)
+    res, h = _run(vehicle, ag, dt, keep_on_track, stop_on_unload=not keep_on_track)
+    return _curve(res, h, ag, 1.0)
 
 
 def cyclic(
@@ -150,9 +163,8 @@ def cyclic(
     t_end = cycles * period
     t = np.arange(int(round(t_end / dt)) + 1) * dt
     ag = max_coefficient * G * (t / t_end) * np.sin(2 * np.pi * t / period)
-    res = _run(vehicle, ag, dt, keep_on_track, stop_on_unload=False)
-    curve = _curve(res, ag, 1.0)
-    h = res.history
+    res, h = _run(vehicle, ag, dt, keep_on_track, stop_on_unload=False)
+    curve = _curve(res, h, ag, 1.0)
     left = np.min(np.vstack([h[f"wheel_load_ratio_{i}"] for i in (0, 2, 4, 6)]), axis=0)
     right = np.min(np.vstack([h[f"wheel_load_ratio_{i}"] for i in (1, 3, 5, 7)]), axis=0)
     k = curve.coefficient

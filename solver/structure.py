@@ -1,4 +1,5 @@
-"""The railway structure as a hysteretic SDOF (DESIGN.md §4.1): parameters and derived values."""
+"""The railway structure as a hysteretic SDOF (docs/architecture.md §4.1): parameters and derived
+values."""
 
 from __future__ import annotations
 

@@ -1,12 +1,12 @@
-"""Parameters of one railway car for the detailed train model (DESIGN.md §4.3).
+"""Parameters of one railway car for the detailed train model (docs/architecture.md §4.3).
 
 :class:`Vehicle` is a frozen dataclass in SI units (N, m, kg, kg m^2, N/m, N s/m, m/s; the
 flange angle in degrees). Every field carries ``metadata`` with its ``unit``, its provenance
 ``source`` (``"paper"`` — the RTRI paper; ``"source"`` — public literature or codes;
-``"est"`` — an engineering estimate confirmed or calibrated by the checks of DESIGN.md §6;
-``"paper-derived"``) and a short ``doc``. :meth:`Vehicle.shinkansen` is the default car.
-Vehicles load from and save to TOML (``tomllib`` / ``tomli_w``) and JSON; unknown keys and
-physically impossible values raise ``ValueError`` naming the field.
+``"est"`` — an engineering estimate confirmed or calibrated by the checks of
+docs/architecture.md §6; ``"paper-derived"``) and a short ``doc``. :meth:`Vehicle.shinkansen`
+is the default car. Vehicles load from and save to TOML (``tomllib`` / ``tomli_w``) and JSON;
+unknown keys and physically impossible values raise ``ValueError`` naming the field.
 """
 
 from __future__ import annotations
@@ -208,7 +208,8 @@ class Vehicle:
     # ------------------------------------------------------------------ constructors / IO
     @classmethod
     def shinkansen(cls) -> Vehicle:
-        """The default car of DESIGN.md §4.3 (a recent high-speed Shinkansen car, empty)."""
+        """The default car of docs/architecture.md §4.3 (a recent high-speed Shinkansen car,
+        empty)."""
         return cls()
 
     def replace(self, **changes: float) -> Vehicle:

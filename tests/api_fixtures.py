@@ -115,8 +115,8 @@ class ApiStack:
 
     def token(self, owner: str, name: str = "test") -> str:
         """Store a new API token of ``owner``; return it."""
-        from service import db
-        from service.api.auth import create_token
+        from service.store import db
+        from service.store.tokens import create_token
 
         with db.session_scope(self.db_url) as s:
             return create_token(s, name, owner)

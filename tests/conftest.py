@@ -1,36 +1,28 @@
-"""Shared pytest fixtures for the solver tests: locating the project's shared data directory."""
+"""Shared pytest fixtures: the reference data kept in the repository (``tests/data``).
+
+``tests/`` is on ``sys.path`` through this conftest (pytest's default ``prepend`` import mode),
+so test modules in subfolders import helpers such as ``opensees_reference`` by name. The test
+folders mirror the packages (``tests/solver/`` ...) and have no ``__init__.py``; with only
+``tests/`` on ``sys.path`` such a folder would stand in for the package of the same name as an
+empty namespace package (the editable install's finder runs after the path finder), so
+pyproject.toml's ``pythonpath = ["."]`` puts the repository root on it too.
+"""
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import pytest
 
-pytest_plugins = ["services"]  # tests/services.py: PostgreSQL/Redis fixtures
-
 REPO = Path(__file__).resolve().parents[1]
 
+pytest_plugins = ["services"]  # tests/services.py: PostgreSQL/Redis fixtures
 
-def find_shared_data() -> Path:
-    """The shared data directory (El Centro record, ...).
-
-    Looked up in order: the environment variable ``RAILQUAKE_SHARED_DATA``,
-    ``<repo>/../shared/data`` and ``/work/shared/data``.
-    Raises FileNotFoundError naming every place tried.
-    """
-    tried = []
-    env = os.environ.get("RAILQUAKE_SHARED_DATA")
-    candidates = [Path(env)] if env else []
-    candidates += [REPO.parent / "shared" / "data", Path("/work/shared/data")]
-    for c in candidates:
-        tried.append(str(c))
-        if c.is_dir():
-            return c
-    raise FileNotFoundError("shared data directory not found; tried: " + ", ".join(tried))
+#: the recorded motions and textbook values the tests read (sources: tests/data/README.md)
+TEST_DATA = Path(__file__).resolve().parent / "data"
 
 
 @pytest.fixture(scope="session")
-def shared_data() -> Path:
-    """Path of the shared data directory (see :func:`find_shared_data`)."""
-    return find_shared_data()
+def test_data() -> Path:
+    """The directory ``tests/data`` (El Centro records; see its README.md)."""
+    return TEST_DATA

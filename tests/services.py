@@ -59,7 +59,7 @@ def _pg_database() -> Iterator[str]:
     except Exception as exc:  # noqa: BLE001 - any connection failure means "unavailable"
         _unavailable(f"PostgreSQL at {PG_ADMIN_URL}", exc)
     url = make_url(PG_ADMIN_URL).set(database=name).render_as_string(hide_password=False)
-    from service import db
+    from service.store import db
 
     db.upgrade(url)
     try:
@@ -98,7 +98,7 @@ def celery_queue(redis_url: str) -> Iterator[str]:
 @pytest.fixture
 def sqlite_url(tmp_path) -> str:  # type: ignore[no-untyped-def]
     """URL of a migrated SQLite database in the test's temporary directory."""
-    from service import db
+    from service.store import db
 
     url = f"sqlite:///{tmp_path / 'railquake.db'}"
     db.upgrade(url)

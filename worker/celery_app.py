@@ -15,10 +15,18 @@ is harmless (idempotent writes) but wasteful: keep the timeout well above a batc
 
 from __future__ import annotations
 
-from celery import Celery
-from celery.signals import worker_process_init
+try:  # Celery is optional: the celery extra
+    from celery import Celery
+    from celery.signals import worker_process_init
+except ModuleNotFoundError as exc:  # RuntimeError: the CLI's one-line error, the API's 503
+    raise RuntimeError(
+        f"Celery workers and brokers need the celery extra ({exc.name} is missing): "
+        "pip install 'railquake[celery]'"
+    ) from None
 
 from service.settings import get_settings
+from service.store import db
+from worker.tasks import register
 
 _apps: dict[str, Celery] = {}
 
@@ -54,8 +62,6 @@ def make_app(broker_url: str | None = None) -> Celery:
         worker_hijack_root_logger=False,
         worker_send_task_events=False,
     )
-    from worker.tasks import register
-
     register(app)
     return app
 
@@ -90,8 +96,6 @@ def _safe(url: str) -> str:
 @worker_process_init.connect
 def _forget_parent_engines(**_kwargs: object) -> None:
     """A forked pool process must not share the parent's database connections."""
-    from service import db
-
     db.dispose_engines(close=False)
 
 

@@ -22,10 +22,15 @@ from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wai
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 
-from sqlalchemy import select
 from sqlalchemy.exc import OperationalError
 
-from worker.batch import BatchReport, fail_study, prepare_batches, run_batch
+import solver
+from service.settings import get_settings
+from service.store import db
+from service.store.db import session_factory
+from service.store.models import Study
+from service.store.studies import fail_study, mark_cancelled, pending_batches, started_batches
+from worker.batch import BatchReport, prepare_batches, run_batch
 
 MAX_RETRIES = 3
 POLL_S = 0.5  # how often the study's status is checked for a cancel, s
@@ -51,33 +56,21 @@ class LocalReport:
 
 def _child_init() -> None:
     """Pool initializer: new connections for the parent's engines (whose compiled statements are
-    kept, see :func:`service.db.after_fork`), leave Ctrl-C to the parent."""
+    kept, see :func:`service.store.db.after_fork`), leave Ctrl-C to the parent."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    from service import db
-
     db.after_fork()
 
 
 def warm_up(models: set[str]) -> None:
     """Compile/load the numba kernels in this process (children forked later inherit them)."""
-    import solver
-
     m = solver.Motion.sine(1.0, 10.0, cycles=2, free_vibration=0.0, dt=0.01)
     if "simplified" in models:
         solver.run_simplified(solver.Structure(1.0, 100.0), m)
     if "detailed" in models:
-        from worker.batch import run_detailed_fn, vehicle_for  # noqa: F401
-
-        try:
-            run_detailed_fn()(solver.Structure(1.0, 100.0), m.scaled(0.0))
-        except Exception:
-            pass  # a missing or failing detailed model reports itself in the batch
+        solver.run_detailed(solver.Structure(1.0, 100.0), m.scaled(0.0))
 
 
 def _counts(db_url: str | None, study_id: int) -> tuple[str, int, int, set[str]]:
-    from service.db import session_factory
-    from service.models import Study
-
     with session_factory(db_url)() as s:
         study = s.get(Study, study_id)
         if study is None:
@@ -87,20 +80,6 @@ def _counts(db_url: str | None, study_id: int) -> tuple[str, int, int, set[str]]
             study.n_results,
             study.n_cases,
             set(study.definition.get("models", [])),
-        )
-
-
-def _set_cancelled(db_url: str | None, study_id: int) -> None:
-    from sqlalchemy import update
-
-    from service.db import session_factory
-    from service.models import Study, utcnow
-
-    with session_factory(db_url)() as s, s.begin():
-        s.execute(
-            update(Study)
-            .where(Study.id == study_id, Study.status.in_(("queued", "running")))
-            .values(status="cancelled", finished_at=utcnow())
         )
 
 
@@ -158,7 +137,7 @@ def _pool_pass(
         # cancelled before the pool is shut down: batches handed to a process but not started
         # yet see it and do nothing, instead of computing while the shutdown waits for them
         try:
-            _set_cancelled(db_url, study_id)
+            mark_cancelled(session_factory(db_url), study_id)
         except Exception:
             pass  # the database busy: run_local's own handler tries again
         report.cancelled = True
@@ -183,10 +162,6 @@ def _run_surviving_crashes(
     ``max_batch_starts`` starts it fails the study with a message naming it), then the others
     resume in parallel. The results stored before the crash are kept.
     """
-    from service.db import session_factory
-    from service.models import BatchStart
-    from service.settings import get_settings
-
     limit = get_settings().max_batch_starts
 
     def active() -> bool:
@@ -198,13 +173,7 @@ def _run_surviving_crashes(
         if not left or not active():
             return
         with session_factory(db_url)() as s:
-            started = set(
-                s.scalars(
-                    select(BatchStart.batch).where(
-                        BatchStart.study_id == study_id, BatchStart.starts > 0
-                    )
-                )
-            )
+            started = started_batches(s, study_id)
         for b in [b for b in left if b in started]:  # alone: a death now is its own
             for _attempt in range(limit + 1):
                 if not run([b], 1) or not active():
@@ -231,22 +200,15 @@ def run_local(
     db_url: str | None = None,
     on_progress: Callable[[int, int], None] | None = None,
     inline: bool = False,
-    interrupted: bool = False,
 ) -> LocalReport:
     """Run the pending batches of study ``study_id`` with ``workers`` processes.
 
-    ``interrupted=True`` takes a queued or running study for one whose executor died and
-    resumes it (see service.execution.requeue).
+    The study is expected queued or running (submitted or resumed by worker.dispatch).
     ``workers`` defaults to ``RAILQUAKE_LOCAL_WORKERS`` or os.cpu_count(); ``inline=True`` runs
     the batches in this process (tests, debugging). ``on_progress(results_stored, n_cases)`` is
     called after every batch. Returns a :class:`LocalReport`; the study's final status is in
     ``report.status``. KeyboardInterrupt cancels the study, then propagates.
     """
-    from service.db import session_factory
-    from service.execution import pending_batches, requeue
-    from service.models import Study
-    from service.settings import get_settings
-
     t0 = time.perf_counter()
     n_workers = get_settings().resolved_local_workers(workers)
     if n_workers < 1:
@@ -257,7 +219,6 @@ def run_local(
         if study is None:
             raise LookupError(f"study {study_id}: not found")
         expected_hash = study.definition_hash
-        requeue(s, study, interrupted)
         study.executor = "local"
         s.commit()
         batches = pending_batches(s, study_id)
@@ -299,7 +260,7 @@ def run_local(
             run = functools.partial(_pool_pass, study_id, db_url, expected_hash, report, account)
             _run_surviving_crashes(run, batches, n_workers, study_id, db_url)
         except KeyboardInterrupt:
-            _set_cancelled(db_url, study_id)
+            mark_cancelled(session_factory(db_url), study_id)
             report.cancelled = True
             raise
         finally:

@@ -15,6 +15,8 @@ from typing import Any
 from celery import Celery, Task
 from sqlalchemy.exc import OperationalError
 
+from service.store.db import session_factory
+from service.store.studies import fail_study
 from worker.batch import BatchError, run_batch
 
 log = logging.getLogger("railquake.worker")
@@ -41,9 +43,6 @@ def run_batch_task(
     except Exception as exc:
         if task.request.retries < UNEXPECTED_RETRIES:
             raise task.retry(exc=exc, countdown=1 + task.request.retries) from exc
-        from service.db import session_factory
-        from worker.batch import fail_study
-
         msg = f"batch {batch}: {type(exc).__name__}: {exc}"
         log.exception("study %s %s", study_id, msg)
         fail_study(session_factory(), int(study_id), msg)

@@ -1,4 +1,4 @@
-"""initial schema: studies, cases, results, motions, api_tokens (DESIGN.md §8)
+"""initial schema: studies, cases, results, motions, api_tokens (docs/architecture.md §8)
 
 Revision ID: 0001
 Revises:

@@ -1,7 +1,10 @@
-"""The FastAPI app: ``create_app()`` wires settings, the store, the routes and the dashboard.
+"""The FastAPI app: ``create_app()`` wires settings, the store, the routes, the error handlers
+and the dashboard.
 
-Routes are thin: they parse the request, call :mod:`service.queries` (or the pipeline's submit and
-cancel functions) and shape the answer. Units at the edges: mm, gal, kN, kN/m, s.
+Routes are thin: they parse the request, call the store's reads (``service.store.study_reads``,
+``result_grids``, ``case_reads``, ``export``) or the submission policy and return the store's
+answer shapes as they are; domain errors become HTTP answers in the handlers
+:mod:`service.api.errors` registers here. Units at the edges: mm, gal, kN, kN/m, s.
 """
 
 from __future__ import annotations
@@ -12,26 +15,20 @@ from importlib.metadata import version as _pkg_version
 from pathlib import Path
 from typing import Any
 
-from fastapi import FastAPI, Request
+from fastapi import FastAPI
 from fastapi.responses import FileResponse, JSONResponse, RedirectResponse
 from fastapi.staticfiles import StaticFiles
-from pydantic import Field
 from sqlalchemy import Engine
 from sqlalchemy.orm import Session, sessionmaker
 
-from service.api.cache import ResultCache, Warmer
+from service.api import errors
+from service.api.cache import ResultCache, Warmer, warm_job
+from service.api.settings import ApiSettings
 from service.settings import Settings
 
-DASHBOARD_DIR = Path(__file__).resolve().parents[1] / "dashboard"
+__all__ = ["ApiSettings", "create_app", "plotly_js_path", "railquake_version"]
 
-
-class ApiSettings(Settings):
-    """The service settings plus the HTTP API's own bounds (same ``RAILQUAKE_`` env prefix)."""
-
-    #: largest accepted upload (motion file or study file), bytes
-    max_upload_bytes: int = Field(default=20 * 1024 * 1024, ge=1024)
-    #: most points a recomputed time history returns (decimated beyond)
-    history_max_points: int = Field(default=5000, ge=10, le=100_000)
+DASHBOARD_DIR = Path(__file__).resolve().parent / "dashboard"
 
 
 def railquake_version() -> str:
@@ -52,7 +49,7 @@ def plotly_js_path() -> Path:
 
 def open_store(settings: Settings) -> tuple[Engine, sessionmaker[Session]]:
     """The engine and session factory for ``settings.resolved_database_url`` (migrated)."""
-    from service import db
+    from service.store import db
 
     url = settings.resolved_database_url
     engine = db.get_engine(url, upgrade_schema=settings.auto_upgrade)
@@ -121,14 +118,9 @@ def create_app(
     app.state.engine = engine
     app.state.sessionmaker = factory
     app.state.result_cache = ResultCache(max_entries=64)
-    app.state.warmer = Warmer(routes_studies.warm_job(factory, app.state.result_cache))
-
-    from service.execution import NotFound
-
-    @app.exception_handler(NotFound)
-    async def _not_found(request: Request, exc: NotFound) -> JSONResponse:
-        # another owner's id answers exactly like a missing one
-        return JSONResponse(status_code=404, content={"detail": str(exc)})
+    app.state.warmer = Warmer(warm_job(factory, app.state.result_cache))
+    # NotFound 404, StudyBusy 409, StudyTooLarge 413, NotRunnable/DefinitionError 422, broker 503
+    errors.register(app)
 
     # multipart framing on top of the largest accepted file
     app.add_middleware(BodySizeLimit, limit=settings.max_upload_bytes + 64 * 1024)

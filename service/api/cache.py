@@ -5,16 +5,27 @@ answer computed from a study's results stays valid while the number of stored re
 same. The key is (study id, definition hash, creation time, results stored, query, parameters):
 a finished study is computed once per process, a running one again whenever results arrive, and
 a deleted study's entry can never be hit (the id lookup answers 404 first).
+
+:func:`correlation_answer` and :func:`ratio_answer` are the cached result queries the routes
+call; :class:`Warmer` with :func:`warm_job` computes them for finished studies in the
+background (:func:`warm_finished`), before the dashboard asks.
 """
 
 from __future__ import annotations
 
+import logging
 import threading
 from collections import OrderedDict
-from collections.abc import Callable, Hashable
-from typing import Any, TypeVar
+from collections.abc import Callable, Hashable, Iterable
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any, TypeVar, cast
 
-from sqlalchemy.orm import Session
+from sqlalchemy.orm import Session, sessionmaker
+
+from service.api.envelopes import CorrelationAnswer, RatioAnswer
+from service.store.result_grids import correlation_grid, ratio_grid
+from service.store.studies import get_owned_study
+from service.store.study_reads import StudySummary
 
 T = TypeVar("T")
 
@@ -42,7 +53,7 @@ class ResultCache:
                 if key in self._data:
                     self._data.move_to_end(key)
                     self.hits += 1
-                    return self._data[key]  # type: ignore[no-any-return]
+                    return cast(T, self._data[key])
                 pending = self._inflight.get(key)
                 if pending is None:
                     self._inflight[key] = threading.Event()
@@ -83,8 +94,6 @@ class ResultCache:
 
 def results_state(session: Session, owner: str, study_id: int) -> tuple[Hashable, ...]:
     """The cache key part of a study's results; raises NotFound for another owner's id."""
-    from service.execution import get_owned_study
-
     study = get_owned_study(session, owner, study_id)
     return (study.id, study.definition_hash, str(study.created_at), study.n_results)
 
@@ -97,8 +106,6 @@ class Warmer:
     """
 
     def __init__(self, job: Callable[[str, int], None]) -> None:
-        from concurrent.futures import ThreadPoolExecutor
-
         self._job = job
         self._seen: set[tuple[str, int]] = set()
         self._lock = threading.Lock()
@@ -116,8 +123,6 @@ class Warmer:
         return True
 
     def _run(self, owner: str, study_id: int) -> None:
-        import logging
-
         try:
             self._job(owner, study_id)
         except Exception:  # noqa: BLE001 - a deleted study, a database hiccup: the route retries
@@ -128,3 +133,47 @@ class Warmer:
     def shutdown(self) -> None:
         """Stop the background thread (queued jobs are dropped)."""
         self._pool.shutdown(wait=False, cancel_futures=True)
+
+
+def correlation_answer(
+    session: Session, cache: ResultCache, owner: str, study_id: int, amplitude: float | None
+) -> CorrelationAnswer:
+    """The correlation grids of a study (only ``amplitude``, gal, if given), from the cache or
+    :func:`service.store.result_grids.correlation_grid`."""
+
+    def compute() -> CorrelationAnswer:
+        return CorrelationAnswer(grids=correlation_grid(session, owner, study_id, amplitude))
+
+    return cache.study_answer(session, owner, study_id, "correlation", amplitude, compute)
+
+
+def ratio_answer(
+    session: Session, cache: ResultCache, owner: str, study_id: int, motion: str | None
+) -> RatioAnswer:
+    """The ratio grids of a study (only ``motion``, if given), from the cache or
+    :func:`service.store.result_grids.ratio_grid`."""
+
+    def compute() -> RatioAnswer:
+        return RatioAnswer(grids=ratio_grid(session, owner, study_id, motion))
+
+    return cache.study_answer(session, owner, study_id, "ratios", motion, compute)
+
+
+def warm_job(factory: sessionmaker[Session], cache: ResultCache) -> Callable[[str, int], None]:
+    """The :class:`Warmer` job: a finished study's correlation and ratio grids into ``cache``."""
+
+    def job(owner: str, study_id: int) -> None:
+        with factory() as session:
+            correlation_answer(session, cache, owner, study_id, None)
+            ratio_answer(session, cache, owner, study_id, None)
+
+    return job
+
+
+def warm_finished(warmer: Warmer | None, owner: str, studies: Iterable[StudySummary]) -> None:
+    """Queue the warm-up of each finished study (every result stored) among ``studies``."""
+    if warmer is None:
+        return
+    for s in studies:
+        if s.status == "done" and s.n_results == s.n_cases:
+            warmer.warm(owner, s.id)

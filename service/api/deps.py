@@ -1,8 +1,9 @@
-"""FastAPI dependencies: settings, engine, a database session per request and the caller (owner).
+"""FastAPI dependencies: settings, engine, a database session per request, the result cache and
+its warmer, and the caller (owner).
 
 ``CurrentOwner`` resolves ``Authorization: Bearer <token>`` to the token's owner and answers 401
 without a valid token. Routes look rows up *with* the owner, so another owner's ids answer 404
-exactly like ids that do not exist (:func:`not_found`).
+exactly like ids that do not exist (the store's NotFound, :mod:`service.api.errors`).
 """
 
 from __future__ import annotations
@@ -15,11 +16,11 @@ from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from sqlalchemy import Engine
 from sqlalchemy.orm import Session
 
-from service import db
-from service.api import auth
-from service.api.cache import ResultCache
-from service.settings import Settings
-from service.study_schema import MAX_ID
+from service.api.cache import ResultCache, Warmer
+from service.api.settings import ApiSettings
+from service.store import db
+from service.store import tokens as auth
+from service.study.schema import MAX_ID
 
 bearer_scheme = HTTPBearer(
     auto_error=False,
@@ -28,14 +29,19 @@ bearer_scheme = HTTPBearer(
 )
 
 
-def get_app_settings(request: Request) -> Settings:
-    """The application's settings (an :class:`~service.api.app.ApiSettings`)."""
-    return request.app.state.settings
+def get_app_settings(request: Request) -> ApiSettings:
+    """The application's settings (``create_app`` makes them an :class:`ApiSettings`)."""
+    settings: ApiSettings = request.app.state.settings
+    return settings
 
 
 def get_engine(request: Request) -> Engine:
     """The application's SQLAlchemy engine."""
-    return request.app.state.engine
+    engine: Engine = request.app.state.engine
+    return engine
+
+
+EngineDep = Annotated[Engine, Depends(get_engine)]
 
 
 def get_session(request: Request) -> Iterator[Session]:
@@ -53,11 +59,19 @@ SessionDep = Annotated[Session, Depends(get_session)]
 
 def get_result_cache(request: Request) -> ResultCache:
     """The application's cache of result-query answers (:mod:`service.api.cache`)."""
-    return request.app.state.result_cache
+    cache: ResultCache = request.app.state.result_cache
+    return cache
+
+
+def get_warmer(request: Request) -> Warmer | None:
+    """The application's background warm-up of finished studies' grids (None: no warm-up)."""
+    warmer: Warmer | None = getattr(request.app.state, "warmer", None)
+    return warmer
 
 
 CacheDep = Annotated[ResultCache, Depends(get_result_cache)]
-SettingsDep = Annotated[Settings, Depends(get_app_settings)]
+WarmerDep = Annotated[Warmer | None, Depends(get_warmer)]
+SettingsDep = Annotated[ApiSettings, Depends(get_app_settings)]
 
 
 def unauthorized(detail: str) -> HTTPException:
@@ -94,8 +108,3 @@ CurrentOwner = Annotated[str, Depends(current_owner)]
 StudyId = Annotated[int, Path(ge=1, le=MAX_ID, description="a study id")]
 CaseId = Annotated[int, Path(ge=1, le=MAX_ID, description="a case id of the study")]
 MotionId = Annotated[int, Path(ge=1, le=MAX_ID, description="a stored motion id")]
-
-
-def not_found(kind: str, ident: object) -> HTTPException:
-    """The 404 for a missing id *or* another owner's id (the two are indistinguishable)."""
-    return HTTPException(status_code=status.HTTP_404_NOT_FOUND, detail=f"{kind} {ident} not found")

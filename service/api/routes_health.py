@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import time
-from typing import Annotated
+from collections.abc import Callable
 
-from fastapi import APIRouter, Depends, Response
+from fastapi import APIRouter, Response
 from pydantic import BaseModel
-from sqlalchemy import text
+from sqlalchemy import Engine, text
 
-from service.api.deps import get_app_settings, get_engine
+from service.api.deps import EngineDep, SettingsDep
 
 router = APIRouter(tags=["health"])
 
@@ -32,7 +32,8 @@ class Health(BaseModel):
     executor: str
 
 
-def _probe(fn) -> Check:  # type: ignore[no-untyped-def]
+def _probe(fn: Callable[[], None]) -> Check:
+    """Call ``fn``; its latency (ms) and, when it raised, the error."""
     t0 = time.perf_counter()
     try:
         fn()
@@ -45,47 +46,45 @@ def _probe(fn) -> Check:  # type: ignore[no-untyped-def]
         )
 
 
+def _ping_database(engine: Engine) -> None:
+    """``SELECT 1`` on a connection of ``engine``."""
+    with engine.connect() as conn:
+        conn.execute(text("SELECT 1"))
+
+
+def _ping_broker(url: str) -> None:
+    """Redis ``PING`` (2 s timeouts); for another Celery transport (amqp, ...) a connection
+    opened and closed."""
+    if url.startswith(("redis://", "rediss://", "unix://")):
+        import redis
+
+        client = redis.Redis.from_url(url, socket_timeout=2.0, socket_connect_timeout=2.0)
+        try:
+            client.ping()
+        finally:
+            client.close()
+    else:
+        from kombu import Connection
+
+        with Connection(url, connect_timeout=2.0) as conn:
+            conn.ensure_connection(max_retries=1)
+
+
 @router.get(
     "/health",
     response_model=Health,
     responses={503: {"model": Health, "description": "a dependency does not answer"}},
 )
-def health(
-    response: Response,
-    engine: Annotated[object, Depends(get_engine)],
-    settings: Annotated[object, Depends(get_app_settings)],
-) -> Health:
+def health(response: Response, engine: EngineDep, settings: SettingsDep) -> Health:
     """Database (``SELECT 1``) and broker (Redis ``PING``) reachability; 503 when one fails.
 
     No token needed. ``broker`` is null when no broker is configured (the local executor).
     """
-    from service.api.app import railquake_version
+    from service.api.app import railquake_version  # app imports the routes
 
-    def db_ping() -> None:
-        with engine.connect() as conn:  # type: ignore[attr-defined]
-            conn.execute(text("SELECT 1"))
-
-    database = _probe(db_ping)
-    broker = None
-    url = getattr(settings, "broker_url", None)
-    if url:
-
-        def broker_ping() -> None:
-            if url.startswith(("redis://", "rediss://", "unix://")):
-                import redis
-
-                client = redis.Redis.from_url(url, socket_timeout=2.0, socket_connect_timeout=2.0)
-                try:
-                    client.ping()
-                finally:
-                    client.close()
-            else:  # another Celery transport (amqp, ...): open and close a connection
-                from kombu import Connection
-
-                with Connection(url, connect_timeout=2.0) as conn:
-                    conn.ensure_connection(max_retries=1)
-
-        broker = _probe(broker_ping)
+    url = settings.broker_url
+    database = _probe(lambda: _ping_database(engine))
+    broker = _probe(lambda: _ping_broker(url)) if url else None
     ok = database.ok and (broker is None or broker.ok)
     if not ok:
         response.status_code = 503

@@ -13,11 +13,15 @@ from datetime import datetime
 from typing import Annotated, Any, Literal
 
 import numpy as np
-from fastapi import APIRouter, File, Form, HTTPException, Query, UploadFile, status
+from fastapi import APIRouter, File, Form, Query, UploadFile, status
 from pydantic import BaseModel
 
-from service import queries
 from service.api.deps import CurrentOwner, MotionId, SessionDep, SettingsDep
+from service.api.errors import unprocessable
+from service.api.uploads import read_upload
+from service.store import motions
+from service.store.models import MotionRow
+from solver.motion import Motion
 
 router = APIRouter(prefix="/motions", tags=["motions"])
 
@@ -67,7 +71,7 @@ class MotionDetail(MotionOut):
     spectrum: MotionSpectrum
 
 
-def _out(row: Any) -> MotionOut:
+def _out(row: MotionRow) -> MotionOut:
     meta = row.meta or {}
     return MotionOut(
         id=row.id,
@@ -97,30 +101,38 @@ def _jsonable(meta: dict[str, Any]) -> dict[str, Any]:
     return json.loads(json.dumps({str(k): v for k, v in meta.items()}, default=conv))
 
 
-def _unprocessable(field: str, message: str) -> HTTPException:
-    return HTTPException(
-        status_code=status.HTTP_422_UNPROCESSABLE_CONTENT,
-        detail=[{"loc": ["body", field], "msg": message, "type": "value_error"}],
+def _parse(
+    data: bytes, label: str, format: str | None, dt: float | None, unit: str | None
+) -> Motion:
+    """The record in an uploaded file (:func:`solver.records.read_bytes`); 422 with the parser's
+    message (it names the line)."""
+    from solver import records
+
+    try:
+        return records.read_bytes(data, name=label, format=format, dt=dt, unit=unit)
+    except ValueError as exc:
+        raise unprocessable("file", str(exc)) from None
+
+
+def _spectrum(
+    row: MotionRow, damping: float, periods: int, t_min: float, t_max: float
+) -> MotionSpectrum:
+    """The elastic spectrum of a stored motion at ``periods`` geometric periods (s)."""
+    from solver import spectrum
+    from solver.units import GAL, acc_factor
+
+    acc = np.frombuffer(row.samples, dtype=np.dtype(row.dtype)).astype(np.float64)
+    if row.units != "m/s2":
+        acc = acc * acc_factor(row.units)
+    ps = np.geomspace(t_min, t_max, periods)
+    sp = spectrum.elastic(acc, row.dt, ps, damping)
+    return MotionSpectrum(
+        damping=damping,
+        periods_s=ps.tolist(),
+        sd_mm=(sp.sd * 1e3).tolist(),
+        sv_cm_s=(sp.sv * 1e2).tolist(),
+        sa_gal=(sp.sa / GAL).tolist(),
     )
-
-
-async def _read_bounded(upload: UploadFile, limit: int) -> bytes:
-    """The upload's bytes; 413 as soon as more than ``limit`` bytes arrive."""
-    chunks: list[bytes] = []
-    size = 0
-    while True:
-        chunk = await upload.read(1 << 20)
-        if not chunk:
-            break
-        size += len(chunk)
-        if size > limit:
-            raise HTTPException(
-                status_code=status.HTTP_413_CONTENT_TOO_LARGE,
-                detail=f"file: larger than the upload bound of {limit} bytes "
-                "(RAILQUAKE_MAX_UPLOAD_BYTES)",
-            )
-        chunks.append(chunk)
-    return b"".join(chunks)
 
 
 @router.post(
@@ -132,7 +144,7 @@ async def _read_bounded(upload: UploadFile, limit: int) -> bytes:
         422: {"description": "the parser's message for a bad file, or a bad field"},
     },
 )
-async def upload_motion(
+def upload_motion(
     owner: CurrentOwner,
     session: SessionDep,
     settings: SettingsDep,
@@ -152,17 +164,12 @@ async def upload_motion(
     ] = None,
 ) -> MotionOut:
     """Store a recorded ground motion; 201 with its metadata."""
-    from solver import records
-
-    data = await _read_bounded(file, settings.max_upload_bytes)  # type: ignore[attr-defined]
+    data = read_upload(file, settings.max_upload_bytes)
     label = (name or file.filename or "record").strip()[:200] or "record"
-    try:
-        motion = records.read_bytes(data, name=label, format=format, dt=dt, unit=unit)
-    except ValueError as exc:
-        raise _unprocessable("file", str(exc)) from None
+    motion = _parse(data, label, format, dt, unit)
     meta = _jsonable(dict(motion.meta))
     meta["pga_gal"] = float(motion.pga_gal)
-    row = queries.store_motion(
+    row = motions.store_motion(
         session,
         owner,
         label,
@@ -185,7 +192,7 @@ def list_motions(
     offset: Annotated[int, Query(ge=0, le=10_000_000)] = 0,
 ) -> MotionPage:
     """The caller's motions, newest first."""
-    rows, total = queries.list_motions(session, owner, offset=offset, limit=limit)
+    rows, total = motions.list_motions(session, owner, offset=offset, limit=limit)
     return MotionPage(items=[_out(r) for r in rows], total=total, limit=limit, offset=offset)
 
 
@@ -200,28 +207,8 @@ def get_motion(
     t_max: Annotated[float, Query(gt=0, le=100, description="longest period, s")] = 10.0,
 ) -> MotionDetail:
     """Metadata and the elastic response spectrum (geometric periods ``t_min``..``t_max``)."""
-    from solver import spectrum
-    from solver.units import GAL
-
-    row = queries.get_motion(session, owner, motion_id)
+    row = motions.get_motion(session, owner, motion_id)
     if not t_max > t_min:
-        raise _unprocessable("t_max", f"t_max ({t_max} s) must be > t_min ({t_min} s)")
-    acc = np.frombuffer(row.samples, dtype=np.dtype(row.dtype)).astype(np.float64)
-    if row.units != "m/s2":
-        from solver.units import acc_factor
-
-        acc = acc * acc_factor(row.units)
-    ps = np.geomspace(t_min, t_max, periods)
-    sp = spectrum.elastic(acc, row.dt, ps, damping)
-    base = _out(row).model_dump()
-    return MotionDetail(
-        **base,
-        meta=row.meta or {},
-        spectrum=MotionSpectrum(
-            damping=damping,
-            periods_s=ps.tolist(),
-            sd_mm=(sp.sd * 1e3).tolist(),
-            sv_cm_s=(sp.sv * 1e2).tolist(),
-            sa_gal=(sp.sa / GAL).tolist(),
-        ),
-    )
+        raise unprocessable("t_max", f"t_max ({t_max} s) must be > t_min ({t_min} s)")
+    spectrum = _spectrum(row, damping, periods, t_min, t_max)
+    return MotionDetail(**_out(row).model_dump(), meta=row.meta or {}, spectrum=spectrum)

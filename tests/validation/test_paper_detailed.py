@@ -1,4 +1,5 @@
-"""Validation of the detailed model against the paper (DESIGN.md §6; paper §3.1, Figs. 5 and 7).
+"""Validation of the detailed model against the paper (docs/architecture.md §6; paper §3.1,
+Figs. 5 and 7).
 
 These are behaviours of the calibrated default vehicle (docs/calibration.md), not identities:
 the thresholds are the paper's statements, the numbers are computed here.

@@ -3,10 +3,11 @@
 Grid: T_eq 0.5 / 1.0 s x w_s 18 / 350 kN/m (k_hy 0.5, k_hmax 0.6, standard hysteresis), ten sine
 periods geometrically spaced over 0.2-8.0 s at 50 and 1000 gal (the paper's sine shape), and
 the L1 design motions on G1 and G3; detailed model with the car kept on the track as in the paper
-(``keep_on_track=True``, DESIGN.md §4.7), simplified model as the reference. The full study is
-``examples/paper-table1.toml``; its comparison with the paper is docs/reproduction.md.
+(``keep_on_track=True``, docs/architecture.md §4.7), simplified model as the reference. The full
+study is the bundled ``paper-table1`` example; its comparison with the paper is
+docs/reproduction.md.
 
-Findings asserted (paper §3.2-3.3; DESIGN.md §6):
+Findings asserted (paper §3.2-3.3; docs/architecture.md §6):
 
 1. the correlation coefficient of the detailed and simplified displacement spectra is near 1
    (>= 0.95) at 1000 gal for light and heavy decks;

@@ -1,0 +1,18 @@
+"""The HTTP API's settings: the service settings plus the API's own bounds (``RAILQUAKE_`` env)."""
+
+from __future__ import annotations
+
+from pydantic import Field
+
+from service.settings import Settings
+
+__all__ = ["ApiSettings"]
+
+
+class ApiSettings(Settings):
+    """The service settings plus the HTTP API's own bounds (same ``RAILQUAKE_`` env prefix)."""
+
+    #: largest accepted upload (motion file or study file), bytes
+    max_upload_bytes: int = Field(default=20 * 1024 * 1024, ge=1024)
+    #: most points a recomputed time history returns (decimated beyond)
+    history_max_points: int = Field(default=5000, ge=10, le=100_000)

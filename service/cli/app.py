@@ -1,0 +1,73 @@
+"""The `railquake` command line: its command groups, and the database and worker commands.
+
+Studies run locally (a process pool, SQLite by default) unless a broker is given (``--broker`` or
+``RAILQUAKE_BROKER_URL``), in which case their batches go to Celery workers (``railquake worker``).
+Bad input gives a one-line ``error: ...`` on stderr and exit status 1 (2 for usage errors).
+"""
+
+from __future__ import annotations
+
+import os
+
+import typer
+
+from service.cli import examples, motions, study, tokens
+from service.cli.friendly import friendly
+from service.settings import get_settings, railquake_version
+from service.store import db
+from worker.local import warm_up
+
+app = typer.Typer(
+    help="railquake: seismic train-structure interaction studies.", no_args_is_help=True
+)
+app.add_typer(motions.app, name="motions")
+app.add_typer(study.app, name="study")
+app.add_typer(examples.app, name="examples")
+tokens.register(app)
+db_app = typer.Typer(help="The database (SQLite by default, RAILQUAKE_DATABASE_URL).")
+app.add_typer(db_app, name="db")
+
+@app.command()
+def version() -> None:
+    """Print the railquake version."""
+    typer.echo(railquake_version())
+
+
+# ----------------------------------------------------------------------------- db
+@db_app.command("upgrade")
+@friendly
+def db_upgrade(
+    url: str | None = typer.Option(None, help="database URL (default: RAILQUAKE_DATABASE_URL)"),
+) -> None:
+    """Apply the database migrations (Alembic) up to the newest."""
+    rev = db.upgrade(url)
+    typer.echo(f"database {db.database_url(url)} at revision {rev}")
+
+
+# ----------------------------------------------------------------------------- worker
+@app.command()
+@friendly
+def worker(
+    concurrency: int = typer.Option(0, "--concurrency", "-c", help="processes (0: cores)"),
+    broker: str | None = typer.Option(None, help="broker URL (default: RAILQUAKE_BROKER_URL)"),
+    loglevel: str = typer.Option("INFO", help="Celery log level"),
+    pool: str = typer.Option("prefork", help="Celery pool: prefork or solo"),
+) -> None:
+    """Start a Celery worker that runs study batches (needs a broker and a shared database)."""
+    from worker.celery_app import get_app  # Celery is optional: railquake[celery]
+
+    st = get_settings()
+    url = broker or st.broker_url
+    if not url:
+        raise ValueError("no broker: give --broker URL or set RAILQUAKE_BROKER_URL")
+    db.get_engine()  # migrate (or fail) before taking tasks
+    warm_up({"simplified", "detailed"})  # load the numba kernels once, before the pool forks
+    argv = ["worker", "-Q", st.celery_queue, "--loglevel", loglevel, "--pool", pool]
+    argv += ["--concurrency", str(concurrency or os.cpu_count() or 1), "--without-gossip"]
+    argv += ["--without-mingle", "--without-heartbeat"]
+    get_app(url).worker_main(argv=argv)
+
+
+def main() -> None:
+    """Entry point for ``python -m service.cli``."""
+    app()

@@ -1,0 +1,171 @@
+"""PNG figures of a stored study in the manner of the paper's Figs. 6 and 8 (matplotlib, Agg).
+
+- ``spectra_<A>gal.png`` (Fig. 6a): displacement response spectra, peak |structure displacement|
+  (mm) against the sine period T_in (s, log axis), one panel per (T_eq, w_s), the simplified model
+  in black and the detailed model in colour; points whose run stopped early are marked ×.
+- ``correlation.png`` (Fig. 6b): the correlation coefficient of the two spectra as a T_eq × w_s
+  heatmap, one panel per amplitude, values written in the cells.
+- ``ratios_<level>.png`` (Fig. 8): peak simplified / peak detailed against w_s (kN/m), one line
+  per T_eq, one panel per ground class (design motions) or per record.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+from sqlalchemy.orm import Session
+
+from service.store.result_grids import (
+    USABLE,
+    RatioGrid,
+    SpectrumSeries,
+    correlation_grid,
+    ratio_grid,
+    spectra,
+)
+from service.store.study_reads import study_status
+
+
+def _plt() -> Any:
+    """matplotlib.pyplot on the Agg backend (imported when a report is asked for)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig: Any, path: Path) -> Path:
+    """Write ``fig`` to the PNG ``path`` at the report's 110 dpi, close it; return ``path``."""
+    fig.savefig(path, dpi=110)
+    _plt().close(fig)
+    return path
+
+
+def _spectra_figures(session: Session, owner: str, study_id: int, out: Path) -> list[Path]:
+    from matplotlib.ticker import NullFormatter
+
+    plt = _plt()
+    series = spectra(session, owner, study_id)
+    by_amp: dict[float, list[SpectrumSeries]] = defaultdict(list)
+    for s in series:
+        by_amp[s.amplitude_gal].append(s)
+    files = []
+    for amp, ss in sorted(by_amp.items()):
+        Ts = sorted({s.T_eq for s in ss})
+        ws = sorted({s.w_s for s in ss})
+        size = (max(2.4 * len(ws) + 1, 6), 2.0 * len(Ts) + 1.2)
+        fig, axes = plt.subplots(len(Ts), len(ws), figsize=size, squeeze=False, sharex=True)
+        for s in ss:
+            ax = axes[Ts.index(s.T_eq)][ws.index(s.w_s)]
+            color = "k" if s.model == "simplified" else "tab:red"
+            pts = [(p, d) for p, d in zip(s.periods_s, s.max_disp_mm, strict=True) if d is not None]
+            if pts:
+                ax.plot(*zip(*pts, strict=True), color=color, lw=1.2, label=s.model)
+            bad = [
+                (p, d)
+                for p, d, st in zip(s.periods_s, s.max_disp_mm, s.status, strict=True)
+                if d is not None and st not in USABLE
+            ]
+            if bad:
+                ax.plot(*zip(*bad, strict=True), "x", color=color, ms=5)
+            ax.set_xscale("log")
+        for ax in axes.flat:
+            ax.set_xticks([0.2, 0.5, 1, 2, 5], ["0.2", "0.5", "1", "2", "5"])
+            ax.xaxis.set_minor_formatter(NullFormatter())
+        for i, T in enumerate(Ts):
+            axes[i][0].set_ylabel(f"T_eq {T:g} s\nmax disp (mm)", fontsize=8)
+        for j, w in enumerate(ws):
+            axes[0][j].set_title(f"w_s {w:g} kN/m", fontsize=9)
+            axes[-1][j].set_xlabel("T_in (s)", fontsize=8)
+        for ax in axes.flat:
+            ax.tick_params(labelsize=7)
+            ax.grid(True, which="both", lw=0.3, alpha=0.5)
+        axes.flat[0].legend(fontsize=7)
+        fig.suptitle(
+            f"Displacement response spectra, sine {amp:g} gal (× run stopped early)", fontsize=10
+        )
+        fig.tight_layout()
+        files.append(_save(fig, out / f"spectra_{amp:g}gal.png"))
+    return files
+
+
+def _correlation_figure(session: Session, owner: str, study_id: int, out: Path) -> list[Path]:
+    import numpy as np
+
+    plt = _plt()
+    grids = correlation_grid(session, owner, study_id)
+    if not grids:
+        return []
+    fig, axes = plt.subplots(1, len(grids), figsize=(4.2 * len(grids), 3.8), squeeze=False)
+    im = None
+    for ax, g in zip(axes[0], grids, strict=True):
+        r = np.array([[np.nan if v is None else v for v in row] for row in g.r], dtype=float)
+        im = ax.imshow(r, vmin=0.0, vmax=1.0, cmap="viridis", origin="lower", aspect="auto")
+        ax.set_xticks(range(len(g.w_s)), [f"{w:g}" for w in g.w_s], fontsize=7)
+        ax.set_yticks(range(len(g.T_eq)), [f"{t:g}" for t in g.T_eq], fontsize=7)
+        ax.set_xlabel("w_s (kN/m)")
+        ax.set_ylabel("T_eq (s)")
+        ax.set_title(f"{g.amplitude_gal:g} gal")
+        for i in range(r.shape[0]):
+            for j in range(r.shape[1]):
+                txt = "–" if np.isnan(r[i, j]) else f"{r[i, j]:.2f}"
+                if g.n_excluded[i][j] or g.n_pending[i][j]:
+                    txt += "*"
+                dark = np.isnan(r[i, j]) or r[i, j] < 0.6
+                ax.text(j, i, txt, ha="center", va="center", fontsize=7, color="w" if dark else "k")
+    if im is not None:
+        fig.colorbar(im, ax=axes[0].tolist(), shrink=0.8, label="correlation coefficient")
+    fig.suptitle("Correlation of detailed and simplified spectra (* = some periods left out)")
+    return [_save(fig, out / "correlation.png")]
+
+
+def _ratio_figures(session: Session, owner: str, study_id: int, out: Path) -> list[Path]:
+    plt = _plt()
+    grids = ratio_grid(session, owner, study_id)
+    groups: dict[str, list[RatioGrid]] = defaultdict(list)
+    for g in grids:
+        if g.wave.startswith("design:"):
+            groups[g.wave.removeprefix("design:").split("/")[0]].append(g)
+        else:
+            groups["records"].append(g)
+    files = []
+    for level, gs in groups.items():
+        n = len(gs)
+        cols = min(4, n)
+        rows = (n + cols - 1) // cols
+        size = (max(3.4 * cols, 5.0), 2.8 * rows + 0.6)
+        fig, axes = plt.subplots(rows, cols, figsize=size, squeeze=False)
+        for ax, g in zip(axes.flat, gs, strict=False):
+            for i, T in enumerate(g.T_eq):
+                pts = [(w, v) for w, v in zip(g.w_s, g.ratio[i], strict=True) if v is not None]
+                if pts:
+                    ax.plot(*zip(*pts, strict=True), "o-", ms=3, lw=1, label=f"T_eq {T:g} s")
+            ax.axhline(1.0, color="k", lw=0.6)
+            ax.set_title(g.wave.split(":", 1)[1], fontsize=9)
+            ax.set_xlabel("w_s (kN/m)", fontsize=8)
+            ax.set_ylabel("simplified / detailed", fontsize=8)
+            ax.tick_params(labelsize=7)
+            ax.grid(True, lw=0.3, alpha=0.5)
+        for ax in list(axes.flat)[n:]:
+            ax.set_visible(False)
+        if axes.flat[0].get_legend_handles_labels()[0]:
+            axes.flat[0].legend(fontsize=7)
+        fig.suptitle(f"Displacement ratio simplified / detailed, {level}", fontsize=10)
+        fig.tight_layout()
+        files.append(_save(fig, out / f"ratios_{level}.png"))
+    return files
+
+
+def make_report(session: Session, owner: str, study_id: int, out_dir: str | Path) -> list[Path]:
+    """Write the study's figures (see the module docstring) into ``out_dir``; return the files."""
+    study_status(session, owner, study_id, with_outcomes=False)  # NotFound: not the owner's
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    files = _spectra_figures(session, owner, study_id, out)
+    files += _correlation_figure(session, owner, study_id, out)
+    files += _ratio_figures(session, owner, study_id, out)
+    return files

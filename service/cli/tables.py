@@ -1,0 +1,173 @@
+"""Terminal tables (rich) of a study for the CLI and the demo: status, spectra, correlation, ratios.
+
+Displacements in mm, periods and T_eq in s, w_s in kN/m, amplitudes in gal.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from collections.abc import Callable
+
+from rich.console import Console
+from rich.table import Table
+from sqlalchemy.orm import Session
+
+from service.store.result_grids import (
+    USABLE,
+    CorrelationGrid,
+    RatioGrid,
+    SpectrumSeries,
+    correlation_grid,
+    ratio_grid,
+    spectra,
+)
+from service.store.study_reads import StudyInfo, StudySummary, study_status
+
+MAX_SPECTRA_COLUMNS = 12
+
+_console = Console()
+
+
+def _fmt(v: float | None, spec: str = ".1f") -> str:
+    return "–" if v is None else format(v, spec)
+
+
+def _grid_table(
+    title: str, T_eq: list[float], w_s: list[float], cell: Callable[[int, int], str]
+) -> Table:
+    """A T_eq (s) rows × w_s (kN/m) columns table whose cell (i, j) is ``cell(i, j)``."""
+    t = Table(title=title)
+    t.add_column("T_eq \\ w_s", justify="right")
+    for w in w_s:
+        t.add_column(f"{w:g}", justify="right")
+    for i, T in enumerate(T_eq):
+        t.add_row(f"{T:g}", *(cell(i, j) for j in range(len(w_s))))
+    return t
+
+
+def print_status(info: StudyInfo, console: Console | None = None) -> None:
+    """Print a study's state and its outcome counts."""
+    c = console or _console
+    c.print(
+        f"[bold]study {info.id}[/] '{info.name}': [bold]{info.status}[/], "
+        f"{info.n_results}/{info.n_cases} results ({100 * info.progress:.1f} %), "
+        f"{info.n_batches} batches, executor {info.executor or '-'}"
+    )
+    elapsed = "-" if info.elapsed_s is None else f"{info.elapsed_s:.1f} s"
+    c.print(
+        f"railquake {info.railquake_version}, definition {info.definition_hash[:12]}, "
+        f"estimated compute {info.est_compute_s:.1f} s, elapsed {elapsed}"
+    )
+    if info.error:
+        c.print(f"[red]error:[/] {info.error}")
+    if info.outcomes:
+        t = Table(title="Outcomes (cases)")
+        keys = ("ok", "wheel_unloaded", "derailed", "diverged", "pending", "total")
+        t.add_column("model")
+        for k in keys:
+            t.add_column(k, justify="right")
+        for model, d in info.outcomes.items():
+            t.add_row(model, *(str(d.get(k, 0)) for k in keys))
+        c.print(t)
+
+
+def print_study_list(infos: list[StudySummary], total: int, console: Console | None = None) -> None:
+    """Print a list of studies."""
+    c = console or _console
+    t = Table(title=f"Studies ({len(infos)} of {total})")
+    for col in ("id", "name", "status", "progress", "cases", "created"):
+        t.add_column(col, justify="right" if col in ("id", "progress", "cases") else "left")
+    for i in infos:
+        t.add_row(str(i.id), i.name, i.status, f"{100 * i.progress:.0f} %", str(i.n_cases),
+                  i.created_at.strftime("%Y-%m-%d %H:%M"))  # fmt: skip
+    c.print(t)
+
+
+def print_spectra(series: list[SpectrumSeries], console: Console | None = None) -> None:
+    """One table per amplitude: peak displacement (mm) by period (rows) and series (columns)."""
+    c = console or _console
+    by_amp: dict[float, list[SpectrumSeries]] = defaultdict(list)
+    for s in series:
+        by_amp[s.amplitude_gal].append(s)
+    if not by_amp:
+        c.print("no sine cases (spectra need the sine suite)")
+    for amp, ss in sorted(by_amp.items()):
+        ss = sorted(ss, key=lambda s: (s.T_eq, s.w_s, s.model != "simplified"))
+        shown = ss[:MAX_SPECTRA_COLUMNS]
+        t = Table(
+            title=f"Peak structure displacement (mm), sine {amp:g} gal\n"
+            "columns: S simplified / D detailed, T_eq (s) / w_s (kN/m)"
+        )
+        t.add_column("T_in (s)", justify="right")
+        for s in shown:
+            t.add_column(f"{s.model[0].upper()}\n{s.T_eq:g}/{s.w_s:g}", justify="right")
+        periods = sorted({p for s in shown for p in s.periods_s})
+        lookup = [dict(zip(s.periods_s, zip(s.max_disp_mm, s.status, strict=True), strict=True))
+                  for s in shown]  # fmt: skip
+        for p in periods:
+            cells = []
+            for lk in lookup:
+                d, st = lk.get(p, (None, None))
+                mark = "" if st in (None, *USABLE) else f" {st[:3]}"
+                cells.append(_fmt(d) + mark)
+            t.add_row(f"{p:.2f}", *cells)
+        c.print(t)
+        if len(ss) > len(shown):
+            c.print(f"({len(ss) - len(shown)} more series: filter with --model/--T-eq/--w-s)")
+
+
+def print_correlation(grids: list[CorrelationGrid], console: Console | None = None) -> None:
+    """One table per amplitude: correlation coefficient, T_eq rows × w_s columns."""
+    c = console or _console
+    if not grids:
+        c.print("no correlation: the study needs both models and the sine suite")
+    for g in grids:
+
+        def cell(i: int, j: int, g: CorrelationGrid = g) -> str:
+            text = _fmt(g.r[i][j], ".3f")
+            if g.n_excluded[i][j] or g.n_pending[i][j]:
+                text += f" ({g.n_points[i][j]}pts)"
+            return text
+
+        title = f"Correlation detailed vs simplified spectra, {g.amplitude_gal:g} gal"
+        c.print(_grid_table(title, g.T_eq, g.w_s, cell))
+
+
+def print_ratios(grids: list[RatioGrid], console: Console | None = None) -> None:
+    """One table per motion: peak simplified / peak detailed, T_eq rows × w_s columns."""
+    c = console or _console
+    if not grids:
+        c.print("no ratios: the study needs both models and design motions or records")
+    for g in grids:
+
+        def cell(i: int, j: int, g: RatioGrid = g) -> str:
+            v = g.ratio[i][j]
+            if v is None and g.detailed_status[i][j] not in (None, *USABLE):
+                return f"({g.detailed_status[i][j]})"
+            return _fmt(v, ".3f")
+
+        title = f"Displacement ratio simplified / detailed, {g.wave}"
+        c.print(_grid_table(title, g.T_eq, g.w_s, cell))
+
+
+def show(
+    session: Session,
+    owner: str,
+    study_id: int,
+    correlation: bool = False,
+    ratios: bool = False,
+    model: str | None = None,
+    T_eq: float | None = None,
+    w_s: float | None = None,
+    amplitude: float | None = None,
+    console: Console | None = None,
+) -> None:
+    """Print a study's status, then its correlation and/or ratio grids, or else its spectra."""
+    c = console or _console
+    print_status(study_status(session, owner, study_id), c)
+    if correlation:
+        print_correlation(correlation_grid(session, owner, study_id, amplitude), c)
+    if ratios:
+        print_ratios(ratio_grid(session, owner, study_id), c)
+    if not (correlation or ratios):
+        print_spectra(spectra(session, owner, study_id, model, T_eq, w_s, amplitude), c)

@@ -1,0 +1,89 @@
+"""`railquake serve` (the HTTP API under uvicorn) and `railquake token create|list|revoke`."""
+
+from __future__ import annotations
+
+import typer
+from sqlalchemy import select
+
+from service.store import db
+from service.store.models import ApiToken
+from service.store.tokens import create_token
+
+token_app = typer.Typer(help="API bearer tokens.", no_args_is_help=True)
+
+
+@token_app.command("create")
+def token_create(
+    name: str = typer.Argument(..., help="a label for the token (who or what uses it)"),
+    owner: str | None = typer.Option(
+        None, "--owner", help="owner of the studies and motions made with it (default: NAME)"
+    ),
+) -> None:
+    """Create an API token and print it once; only its SHA-256 hash is stored."""
+
+    try:
+        with db.session_scope() as session:
+            token = create_token(session, name, owner or name)
+    except ValueError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
+    typer.echo(token)
+    typer.echo(
+        f"(token {name!r} for owner {owner or name!r}; it is shown only this once)", err=True
+    )
+
+
+@token_app.command("list")
+def token_list(
+    owner: str | None = typer.Option(None, "--owner", help="only this owner's tokens"),
+) -> None:
+    """List the stored tokens (id, name, owner, created, last used); never the tokens."""
+
+
+    with db.session_scope() as session:
+        q = select(ApiToken).order_by(ApiToken.id)
+        if owner:
+            q = q.where(ApiToken.owner == owner)
+        rows = session.scalars(q).all()
+        for r in rows:
+            used = r.last_used_at.isoformat(timespec="seconds") if r.last_used_at else "never"
+            typer.echo(
+                f"{r.id}\t{r.name}\t{r.owner}\t{r.created_at.isoformat(timespec='seconds')}\t{used}"
+            )
+
+
+@token_app.command("revoke")
+def token_revoke(
+    token_id: int = typer.Argument(..., help="the token's id (see `railquake token list`)"),
+) -> None:
+    """Delete a token: requests with it answer 401 from now on."""
+
+    with db.session_scope() as session:
+        row = session.get(ApiToken, token_id)
+        if row is None:
+            typer.echo(f"error: token_id: no token with id {token_id}", err=True)
+            raise typer.Exit(2)
+        session.delete(row)
+    typer.echo(f"revoked token {token_id}")
+
+
+def serve(
+    host: str = typer.Option("127.0.0.1", "--host", help="address to listen on"),
+    port: int = typer.Option(8000, "--port", min=1, max=65535, help="TCP port"),
+    workers: int = typer.Option(1, "--workers", min=1, help="uvicorn worker processes"),
+) -> None:
+    """Run the HTTP API and the dashboard (uvicorn); settings from RAILQUAKE_* variables."""
+    try:
+        import uvicorn
+    except ImportError:
+        raise typer.BadParameter(
+            "the HTTP API needs the service extra: pip install 'railquake[service]'"
+        ) from None
+    # by import string: the CLI layer does not import the API layer (docs/architecture.md)
+    uvicorn.run("service.api.app:create_app", factory=True, host=host, port=port, workers=workers)
+
+
+def register(app: typer.Typer) -> None:
+    """Attach the API commands (serve, token) to the top-level CLI ``app``."""
+    app.command("serve")(serve)
+    app.add_typer(token_app, name="token")

@@ -1,0 +1,192 @@
+"""CSV export of a study: one row per case (``cases.csv``) and the result grids (``spectra.csv``,
+``correlation.csv``, ``ratios.csv``), the unit in every column name (mm, kN, kN/m, gal, s, m/s2).
+
+A missing value (a pending case, an undefined coefficient) is an empty cell. Another owner's
+study raises :class:`NotFound`.
+"""
+
+from __future__ import annotations
+
+import csv
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any, TextIO
+
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from service.store.models import Case, ResultRow
+from service.store.result_grids import (
+    CorrelationGrid,
+    RatioGrid,
+    SpectrumSeries,
+    correlation_grid,
+    ratio_grid,
+    spectra,
+)
+from service.store.studies import NotFound, get_owned_study
+
+__all__ = ["CSV_COLUMNS", "NotFound", "export_csv", "write_cases_csv"]
+
+#: the columns of cases.csv
+CSV_COLUMNS = (
+    "case_id",
+    "model",
+    "T_eq_s",
+    "w_s_kN_m",
+    "wave",
+    "amplitude_gal",
+    "period_s",
+    "status",
+    "wheel_unloaded",
+    "max_disp_mm",
+    "residual_disp_mm",
+    "max_abs_acc_m_s2",
+    "max_force_kN",
+    "max_flange_force_kN",
+    "max_creep_force_kN",
+    "min_wheel_load_ratio",
+    "n_steps",
+    "dt_s",
+    "compute_s",
+)
+#: the columns of spectra.csv, correlation.csv and ratios.csv
+SPECTRA_COLUMNS = (
+    "model",
+    "T_eq_s",
+    "w_s_kN_m",
+    "amplitude_gal",
+    "period_s",
+    "max_disp_mm",
+    "status",
+)
+CORRELATION_COLUMNS = (
+    "amplitude_gal",
+    "T_eq_s",
+    "w_s_kN_m",
+    "r",
+    "n_points",
+    "n_excluded",
+    "n_pending",
+)
+RATIO_COLUMNS = (
+    "wave",
+    "T_eq_s",
+    "w_s_kN_m",
+    "ratio",
+    "simplified_mm",
+    "detailed_mm",
+    "simplified_status",
+    "detailed_status",
+)
+
+
+def _scale(v: float | None, k: float) -> float | None:
+    return None if v is None else v * k
+
+
+def _result_cells(r: ResultRow) -> list[Any]:
+    """The outcome columns of cases.csv for a stored result (mm, m/s2, kN, s)."""
+    return [
+        r.status,
+        int(r.wheel_unloaded),
+        r.max_disp_m * 1e3,
+        _scale(r.residual_disp_m, 1e3),
+        r.max_abs_acc_m_s2,
+        _scale(r.max_force_N, 1e-3),
+        _scale(r.max_flange_force_N, 1e-3),
+        _scale(r.max_creep_force_N, 1e-3),
+        r.min_wheel_load_ratio,
+        r.n_steps,
+        r.dt,
+        r.compute_s,
+    ]
+
+
+def write_cases_csv(session: Session, owner: str, study_id: int, fh: TextIO) -> int:
+    """Write one row per case (coordinates, outcome, peaks in mm / kN) to ``fh``; return rows."""
+    get_owned_study(session, owner, study_id)
+    w = csv.writer(fh)
+    w.writerow(CSV_COLUMNS)
+    q = (
+        select(Case, ResultRow)
+        .outerjoin(ResultRow, ResultRow.case_id == Case.id)
+        .where(Case.study_id == study_id)
+        .order_by(Case.idx)
+        .execution_options(yield_per=2000)
+    )
+    n = 0
+    for c, r in session.execute(q):
+        row: list[Any] = [c.id, c.model, c.T_eq, c.w_s, c.wave, c.amplitude_gal, c.period_s]
+        if r is None:
+            row += ["pending"] + [""] * (len(CSV_COLUMNS) - len(row) - 1)
+        else:
+            row += _result_cells(r)
+        w.writerow(["" if v is None else v for v in row])
+        n += 1
+    return n
+
+
+def _write_csv(path: Path, header: Iterable[str], rows: Iterable[list[Any]]) -> None:
+    """Write ``header`` then ``rows`` to the CSV file ``path`` (replacing it), None as empty."""
+    with path.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(header)
+        w.writerows(["" if v is None else v for v in row] for row in rows)
+
+
+def _spectra_rows(sp: list[SpectrumSeries]) -> Iterable[list[Any]]:
+    """The rows of spectra.csv: one per series and input period."""
+    for s in sp:
+        for per, d, st in zip(s.periods_s, s.max_disp_mm, s.status, strict=True):
+            yield [s.model, s.T_eq, s.w_s, s.amplitude_gal, per, d, st or "pending"]
+
+
+def _correlation_rows(cg: list[CorrelationGrid]) -> Iterable[list[Any]]:
+    """The rows of correlation.csv: one per amplitude and (T_eq, w_s) cell."""
+    for g in cg:
+        for i, T in enumerate(g.T_eq):
+            for j, ws in enumerate(g.w_s):
+                counts = [g.n_points[i][j], g.n_excluded[i][j], g.n_pending[i][j]]
+                yield [g.amplitude_gal, T, ws, g.r[i][j], *counts]
+
+
+def _ratio_rows(rg: list[RatioGrid]) -> Iterable[list[Any]]:
+    """The rows of ratios.csv: one per motion and (T_eq, w_s) cell."""
+    for g in rg:
+        for i, T in enumerate(g.T_eq):
+            for j, ws in enumerate(g.w_s):
+                yield [
+                    g.wave,
+                    T,
+                    ws,
+                    g.ratio[i][j],
+                    g.simplified_mm[i][j],
+                    g.detailed_mm[i][j],
+                    g.simplified_status[i][j],
+                    g.detailed_status[i][j],
+                ]
+
+
+def export_csv(session: Session, owner: str, study_id: int, out_dir: str | Path) -> list[Path]:
+    """Write cases.csv, spectra.csv, correlation.csv and ratios.csv into ``out_dir``; return the
+    files written (spectra/correlation/ratios only when the study has them)."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    p = out / "cases.csv"
+    with p.open("w", newline="") as fh:
+        write_cases_csv(session, owner, study_id, fh)
+    files = [p]
+    sp = spectra(session, owner, study_id)
+    if sp:
+        files.append(out / "spectra.csv")
+        _write_csv(files[-1], SPECTRA_COLUMNS, _spectra_rows(sp))
+    cg = correlation_grid(session, owner, study_id)
+    if cg:
+        files.append(out / "correlation.csv")
+        _write_csv(files[-1], CORRELATION_COLUMNS, _correlation_rows(cg))
+    rg = ratio_grid(session, owner, study_id)
+    if rg:
+        files.append(out / "ratios.csv")
+        _write_csv(files[-1], RATIO_COLUMNS, _ratio_rows(rg))
+    return files

@@ -1,0 +1,224 @@
+"""Reading studies: their state, counts by outcome, case axes, and the owner's list of studies.
+
+The answers are pydantic models, the one definition of each shape: the HTTP API returns them as
+they are (``response_model``) and the CLI prints them. Every function takes the caller's
+``owner``; another owner's study (or one that does not exist) raises :class:`NotFound`. Times in
+s, datetimes timezone-aware (UTC).
+"""
+
+from __future__ import annotations
+
+from datetime import UTC, datetime
+from typing import Any
+
+from pydantic import BaseModel, Field
+from sqlalchemy import func, select
+from sqlalchemy.orm import Session
+
+from service.store.models import Case, ResultRow, Study
+from service.store.studies import NotFound, get_owned_study
+from service.study.schema import StudyDefinition
+
+__all__ = [
+    "OUTCOMES",
+    "Axes",
+    "NotFound",
+    "StudyDetail",
+    "StudyInfo",
+    "StudySummary",
+    "list_studies",
+    "outcome_counts",
+    "study_axes",
+    "study_detail",
+    "study_status",
+]
+
+#: the final statuses of a run (``wheel_unloaded``: went to the end with a wheel load at zero)
+OUTCOMES = ("ok", "wheel_unloaded", "derailed", "diverged")
+
+Outcomes = dict[str, dict[str, int]]
+
+
+class StudySummary(BaseModel):
+    """A study's state: ``progress`` is results stored / cases (0..1); times in s."""
+
+    id: int
+    name: str
+    status: str = Field(description="queued, running, done, cancelled or failed")
+    n_cases: int
+    n_results: int = Field(description="results stored")
+    progress: float = Field(description="results stored / cases, 0..1")
+    n_batches: int
+    est_compute_s: float = Field(description="estimated compute of the whole study, s")
+    executor: str | None = Field(description="local or celery; null before it was dispatched")
+    error: str | None
+    created_at: datetime
+    started_at: datetime | None
+    finished_at: datetime | None
+    elapsed_s: float | None = Field(description="finished (or now) minus started, s")
+
+
+class StudyInfo(StudySummary):
+    """A study's state with its provenance and its cases by outcome, per model."""
+
+    railquake_version: str
+    definition_hash: str = Field(description="sha256 of what determines the results")
+    outcomes: Outcomes = Field(
+        description="per model: ok, wheel_unloaded, derailed, diverged, pending, total "
+        "(empty when not asked for)"
+    )
+
+
+class Axes(BaseModel):
+    """The coordinates of a study's cases: what the result queries can be asked about."""
+
+    models: list[str]
+    T_eq: list[float] = Field(description="s")
+    w_s: list[float] = Field(description="kN/m")
+    amplitudes_gal: list[float] = Field(description="sine amplitudes, gal")
+    periods_s: list[float] = Field(description="sine input periods, s")
+    motions: list[str] = Field(description="wave keys of the design motions and records")
+
+
+class StudyDetail(StudyInfo):
+    """Status, counts by outcome, timings, provenance and the resolved definition of a study."""
+
+    definition: dict[str, Any] = Field(description="the resolved study definition, as stored")
+    axes: Axes
+
+
+def _aware(t: datetime | None) -> datetime | None:
+    """``t`` with UTC attached when the database returned it naive (SQLite)."""
+    if t is None or t.tzinfo is not None:
+        return t
+    return t.replace(tzinfo=UTC)
+
+
+def _summary_fields(study: Study) -> dict[str, Any]:
+    """The :class:`StudySummary` fields of a stored study."""
+    started, finished = _aware(study.started_at), _aware(study.finished_at)
+    elapsed = None
+    if started is not None:
+        elapsed = ((finished or datetime.now(UTC)) - started).total_seconds()
+    n = study.n_results
+    return {
+        "id": study.id,
+        "name": study.name,
+        "status": study.status,
+        "n_cases": study.n_cases,
+        "n_results": n,
+        "progress": (n / study.n_cases) if study.n_cases else 1.0,
+        "n_batches": study.n_batches,
+        "est_compute_s": study.est_compute_s,
+        "executor": study.executor,
+        "error": study.error,
+        "created_at": _aware(study.created_at),
+        "started_at": started,
+        "finished_at": finished,
+        "elapsed_s": elapsed,
+    }
+
+
+def _info_fields(session: Session, study: Study, with_outcomes: bool) -> dict[str, Any]:
+    """The :class:`StudyInfo` fields of a stored study (outcomes empty unless asked for)."""
+    return {
+        **_summary_fields(study),
+        "railquake_version": study.railquake_version,
+        "definition_hash": study.definition_hash,
+        "outcomes": _outcomes(session, study.id) if with_outcomes else {},
+    }
+
+
+def outcome_counts(session: Session, owner: str, study_id: int) -> Outcomes:
+    """Per model: cases by outcome (ok, wheel_unloaded, derailed, diverged), pending, total.
+
+    ``wheel_unloaded`` counts every case in which a wheel load reached zero, whatever its final
+    status (a derailed case may have unloaded a wheel first); the other keys partition the cases.
+    """
+    get_owned_study(session, owner, study_id)
+    return _outcomes(session, study_id)
+
+
+def _outcomes(session: Session, study_id: int) -> Outcomes:
+    out: Outcomes = {}
+    totals = session.execute(
+        select(Case.model, func.count()).where(Case.study_id == study_id).group_by(Case.model)
+    ).all()
+    for model, n in totals:
+        out[model] = {k: 0 for k in OUTCOMES} | {"pending": int(n), "total": int(n)}
+    rows = session.execute(
+        select(Case.model, ResultRow.status, ResultRow.wheel_unloaded, func.count())
+        .join(ResultRow, ResultRow.case_id == Case.id)
+        .where(Case.study_id == study_id)
+        .group_by(Case.model, ResultRow.status, ResultRow.wheel_unloaded)
+    ).all()
+    for model, status, unloaded, n in rows:
+        d = out[model]
+        d["pending"] -= int(n)
+        key = status if status in OUTCOMES else "ok"
+        if key == "wheel_unloaded":
+            d["wheel_unloaded"] += int(n)
+            continue
+        d[key] += int(n)
+        if unloaded:
+            d["wheel_unloaded"] += int(n)
+    return out
+
+
+def study_status(
+    session: Session, owner: str, study_id: int, with_outcomes: bool = True
+) -> StudyInfo:
+    """Status, counts, progress, provenance, outcomes and timings (s) of one study.
+
+    ``with_outcomes=False`` leaves the outcome counts out (empty): the rest is one row, cheap
+    to poll while a study runs, whereas the outcomes join every result of the study.
+    """
+    study = get_owned_study(session, owner, study_id)
+    return StudyInfo(**_info_fields(session, study, with_outcomes))
+
+
+def study_axes(definition: dict[str, Any]) -> Axes:
+    """The case coordinates (T_eq s, w_s kN/m, amplitudes gal, periods s, motion keys) of a
+    stored (resolved) definition."""
+    defn = StudyDefinition.model_validate(definition)
+    s = defn.suites
+    motions: list[str] = []
+    if s.design is not None:
+        motions += [f"design:{n}" for n in s.design.names()]
+    if s.records is not None:
+        motions += [f"record:{i}" for i in s.records.motion_ids]
+    return Axes(
+        models=list(defn.models),
+        T_eq=sorted(float(x) for x in defn.structure.T_eq),
+        w_s=sorted(float(x) for x in defn.structure.w_s),
+        amplitudes_gal=sorted(float(a) for a in s.sine.amplitudes_gal) if s.sine else [],
+        periods_s=sorted(s.sine.period_values()) if s.sine else [],
+        motions=motions,
+    )
+
+
+def study_detail(session: Session, owner: str, study_id: int) -> StudyDetail:
+    """:func:`study_status` with the outcomes, plus the resolved definition and its axes."""
+    study = get_owned_study(session, owner, study_id)
+    return StudyDetail(
+        **_info_fields(session, study, with_outcomes=True),
+        definition=study.definition,
+        axes=study_axes(study.definition),
+    )
+
+
+def list_studies(
+    session: Session, owner: str, offset: int = 0, limit: int = 50
+) -> tuple[list[StudySummary], int]:
+    """The owner's studies, newest first, and the total count (for pagination)."""
+    if offset < 0 or not (1 <= limit <= 1000):
+        raise ValueError("offset must be >= 0 and limit in 1..1000")
+    total = session.scalar(select(func.count()).where(Study.owner == owner)) or 0
+    studies = session.scalars(
+        select(Study)
+        .where(Study.owner == owner)
+        .order_by(Study.id.desc())
+        .offset(offset)
+        .limit(limit)
+    )
+    return [StudySummary(**_summary_fields(s)) for s in studies], int(total)

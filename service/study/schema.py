@@ -1,0 +1,374 @@
+"""The study definition (pydantic): the schema of a study file (TOML/JSON) and of the API body.
+
+A study is: models × structure grid (T_eq × w_s, one skeleton and hysteresis) × the input motions
+of its suites (sine periods × amplitudes, design levels × grounds, stored records), with one
+vehicle and one set of solver options. Units are in the field names or docstrings: s, kN/m, gal.
+Every list has a size bound; duplicates are refused (the cases of a study are unique).
+Validation errors name the field (``structure.T_eq[2]: ...``): see :func:`format_errors`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import tomllib
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Discriminator,
+    Field,
+    Tag,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
+
+Model = Literal["simplified", "detailed"]
+Level = Literal["L1", "L2-I", "L2-II"]
+Ground = Literal["G0", "G1", "G2", "G3", "G4", "G5", "G6", "G7"]
+Hysteresis = Literal["standard", "bilinear", "linear"]
+
+PeriodS = Annotated[float, Field(ge=0.02, le=100.0, description="s")]
+TeqS = Annotated[float, Field(ge=0.02, le=20.0, description="s")]
+WsKNm = Annotated[float, Field(ge=0.1, le=10_000.0, description="kN/m")]
+AmplitudeGal = Annotated[float, Field(gt=0.0, le=10_000.0, description="gal")]
+
+MAX_GRID = 100  # T_eq and w_s values
+MAX_PERIODS = 1000
+MAX_AMPLITUDES = 50
+MAX_RECORDS = 1000
+MAX_OVERRIDES = 100
+MAX_ID = 2_147_483_647  # database ids are 32-bit integers: no stored row has a larger id
+MAX_MOTION_SAMPLES = 1_000_000  # solver.motion.MAX_SAMPLES: samples of one sine input
+MAX_CASE_STEPS = 20_000_000  # solver steps of one case (duration / dt)
+
+
+class DefinitionError(ValueError):
+    """A study definition that does not validate; the message names the field(s)."""
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+def _no_duplicates(name: str, values: list[Any]) -> list[Any]:
+    seen: set[Any] = set()
+    for v in values:
+        if v in seen:
+            raise ValueError(f"duplicate value {v!r} in {name}; each value may appear once")
+        seen.add(v)
+    return values
+
+
+class PeriodRange(_Strict):
+    """``count`` periods from ``start`` to ``stop`` (s), both included, geometric by default."""
+
+    start: PeriodS = 0.2
+    stop: PeriodS = 8.0
+    count: int = Field(default=80, ge=1, le=MAX_PERIODS)
+    spacing: Literal["geometric", "linear"] = "geometric"
+
+    @model_validator(mode="after")
+    def _order(self) -> PeriodRange:
+        if self.count > 1 and not self.stop > self.start:
+            raise ValueError(f"stop ({self.stop} s) must be > start ({self.start} s)")
+        return self
+
+    def values(self) -> list[float]:
+        """The periods, s."""
+        import numpy as np
+
+        if self.count == 1:
+            return [float(self.start)]
+        f = np.geomspace if self.spacing == "geometric" else np.linspace
+        return [float(p) for p in f(self.start, self.stop, self.count)]
+
+
+def _periods_kind(v: Any) -> str:
+    return "range" if isinstance(v, (dict, PeriodRange)) else "list"
+
+
+class SineSuite(_Strict):
+    """The paper's sine suite: every (amplitude, period) pair (Motion.sine)."""
+
+    #: input periods T_in, s: a list, or a range (default: 80 geometric values over 0.2-8.0 s)
+    periods: Annotated[
+        Annotated[
+            Annotated[list[PeriodS], Field(min_length=1, max_length=MAX_PERIODS)], Tag("list")
+        ]
+        | Annotated[PeriodRange, Tag("range")],
+        Discriminator(_periods_kind),
+    ] = Field(default_factory=PeriodRange)
+    amplitudes_gal: Annotated[
+        list[AmplitudeGal], Field(min_length=1, max_length=MAX_AMPLITUDES)
+    ] = [50.0, 200.0, 1000.0]
+    cycles: int = Field(default=10, ge=1, le=200)
+    #: cycles tapered by a cosine ramp at each end
+    ramp_cycles: float = Field(default=1.0, ge=0.0)
+    #: seconds of zero acceleration after the wave, s
+    free_vibration_s: float = Field(default=5.0, ge=0.0, le=600.0)
+
+    @field_validator("periods")
+    @classmethod
+    def _periods_unique(cls, v: Any) -> Any:
+        return _no_duplicates("periods", v) if isinstance(v, list) else v
+
+    @field_validator("amplitudes_gal")
+    @classmethod
+    def _amps_unique(cls, v: list[float]) -> list[float]:
+        return _no_duplicates("amplitudes_gal", v)
+
+    @model_validator(mode="after")
+    def _ramp(self) -> SineSuite:
+        if self.ramp_cycles > self.cycles / 2:
+            raise ValueError(
+                f"ramp_cycles ({self.ramp_cycles}) must be <= cycles / 2 ({self.cycles / 2})"
+            )
+        for p in self.period_values():
+            n = (p * self.cycles + self.free_vibration_s) / min(0.01, p / 100.0)
+            if n > MAX_MOTION_SAMPLES:
+                raise ValueError(
+                    f"period {p:g} s with {self.cycles} cycles and {self.free_vibration_s:g} s "
+                    f"of free vibration needs {n:.3g} samples; at most {MAX_MOTION_SAMPLES:,}"
+                )
+        return self
+
+    def max_duration_s(self) -> float:
+        """Duration of the longest sine input, s."""
+        return max(self.period_values()) * self.cycles + self.free_vibration_s
+
+    def period_values(self) -> list[float]:
+        """The input periods, s."""
+        if isinstance(self.periods, PeriodRange):
+            return self.periods.values()
+        return [float(p) for p in self.periods]
+
+
+class DesignSuite(_Strict):
+    """Design earthquakes (solver.design_motions): every level × ground pair."""
+
+    levels: Annotated[list[Level], Field(min_length=1, max_length=3)] = ["L1", "L2-I", "L2-II"]
+    grounds: Annotated[list[Ground], Field(min_length=1, max_length=8)] = [
+        "G0",
+        "G1",
+        "G2",
+        "G3",
+        "G4",
+        "G5",
+        "G6",
+        "G7",
+    ]
+
+    @field_validator("levels", "grounds")
+    @classmethod
+    def _unique(cls, v: list[str]) -> list[str]:
+        return _no_duplicates("the list", v)
+
+    def names(self) -> list[str]:
+        """Motion names ``"L2-I/G3"``, level-major."""
+        return [f"{lv}/{g}" for lv in self.levels for g in self.grounds]
+
+
+class RecordSuite(_Strict):
+    """Stored motions (imported records) by id, run as recorded."""
+
+    motion_ids: Annotated[
+        list[Annotated[int, Field(ge=1, le=MAX_ID)]], Field(min_length=1, max_length=MAX_RECORDS)
+    ]
+
+    @field_validator("motion_ids")
+    @classmethod
+    def _unique(cls, v: list[int]) -> list[int]:
+        return _no_duplicates("motion_ids", v)
+
+
+class Suites(_Strict):
+    """The input motions of a study; at least one suite."""
+
+    sine: SineSuite | None = None
+    design: DesignSuite | None = None
+    records: RecordSuite | None = None
+
+    @model_validator(mode="after")
+    def _one(self) -> Suites:
+        if self.sine is None and self.design is None and self.records is None:
+            raise ValueError("give at least one suite: sine, design or records")
+        return self
+
+
+class StructureGrid(_Strict):
+    """The structure grid T_eq × w_s with one skeleton (solver.Structure)."""
+
+    T_eq: Annotated[list[TeqS], Field(min_length=1, max_length=MAX_GRID)]
+    w_s: Annotated[list[WsKNm], Field(min_length=1, max_length=MAX_GRID)]
+    #: yield seismic coefficient (dimensionless)
+    k_hy: float = Field(default=0.5, gt=0.0, le=20.0)
+    #: maximum seismic coefficient (dimensionless), >= k_hy
+    k_hmax: float = Field(default=0.6, gt=0.0, le=20.0)
+    hysteresis: Hysteresis = "standard"
+    #: critical-damping ratio of the first mode
+    damping: float = Field(default=0.05, ge=0.0, lt=1.0)
+
+    @field_validator("T_eq", "w_s")
+    @classmethod
+    def _unique(cls, v: list[float]) -> list[float]:
+        return _no_duplicates("the list", v)
+
+    @model_validator(mode="after")
+    def _skeleton(self) -> StructureGrid:
+        if self.k_hmax < self.k_hy:
+            raise ValueError(f"k_hmax ({self.k_hmax}) must be >= k_hy ({self.k_hy})")
+        return self
+
+
+class VehicleSpec(_Strict):
+    """The car of the detailed model: a preset and field overrides (solver.Vehicle)."""
+
+    preset: Literal["shinkansen"] = "shinkansen"
+    #: Vehicle field name -> value (SI units, as the Vehicle dataclass's fields)
+    overrides: dict[str, float] = Field(default_factory=dict, max_length=MAX_OVERRIDES)
+    #: hold the wheels on the rails (the paper's assumption) instead of allowing lift-off
+    keep_on_track: bool = False
+
+    @field_validator("overrides")
+    @classmethod
+    def _finite(cls, v: dict[str, float]) -> dict[str, float]:
+        for k, x in v.items():
+            if not math.isfinite(x):
+                raise ValueError(f"overrides.{k}: {x!r} is not a finite number")
+        return v
+
+
+class SolverOptions(_Strict):
+    """Solver options; None means each model's default step."""
+
+    #: time step, s (None: the model's default, chosen by its dt-convergence test)
+    dt: float | None = Field(default=None, ge=1e-5, le=0.05)
+
+
+class StudyDefinition(_Strict):
+    """A parametric study: the body of ``POST /studies`` and the content of a study file."""
+
+    name: str = Field(min_length=1, max_length=200)
+    description: str = Field(default="", max_length=2000)
+    models: Annotated[list[Model], Field(min_length=1, max_length=2)] = ["simplified"]
+    structure: StructureGrid
+    vehicle: VehicleSpec = Field(default_factory=VehicleSpec)
+    suites: Suites
+    solver: SolverOptions = Field(default_factory=SolverOptions)
+
+    @field_validator("models")
+    @classmethod
+    def _unique(cls, v: list[str]) -> list[str]:
+        return _no_duplicates("models", v)
+
+    @model_validator(mode="after")
+    def _bounded_steps(self) -> StudyDefinition:
+        sine = self.suites.sine
+        if self.solver.dt is not None and sine is not None:
+            steps = sine.max_duration_s() / self.solver.dt
+            if steps > MAX_CASE_STEPS:
+                raise ValueError(
+                    f"solver.dt: {self.solver.dt:g} s gives {steps:.3g} steps for the longest "
+                    f"sine input; at most {MAX_CASE_STEPS:,} steps per case"
+                )
+        return self
+
+    def resolved(self) -> dict[str, Any]:
+        """The definition with every default filled in (JSON-compatible), as stored."""
+        return self.model_dump(mode="json")
+
+    def hash(self) -> str:
+        """sha256 hex of the canonical JSON of what determines the results (name, description
+        excluded)."""
+        data = self.model_dump(mode="json", exclude={"name", "description"})
+        if data["suites"].get("sine"):
+            data["suites"]["sine"]["periods"] = self.suites.sine.period_values()  # type: ignore[union-attr]
+        text = json.dumps(data, sort_keys=True, separators=(",", ":"), allow_nan=False)
+        return hashlib.sha256(text.encode()).hexdigest()
+
+
+def format_errors(exc: ValidationError) -> str:
+    """One line per error, ``field.path[i]: message``."""
+    lines = []
+    for err in exc.errors(include_url=False):
+        loc = ""
+        for part in err["loc"]:
+            if isinstance(part, int):
+                loc += f"[{part}]"
+            elif part in ("list", "range") or "[" in str(part):
+                continue  # union tags and validator names, not fields
+            else:
+                loc += ("." if loc else "") + str(part)
+        msg = err["msg"].removeprefix("Value error, ")
+        lines.append(f"{loc or '(definition)'}: {msg}")
+    return "; ".join(dict.fromkeys(lines))
+
+
+def parse_definition(data: Any) -> StudyDefinition:
+    """Validate a mapping (parsed TOML/JSON); raise :class:`DefinitionError` naming the fields."""
+    if not isinstance(data, dict):
+        raise DefinitionError(f"definition: expected a table/object, got {type(data).__name__}")
+    try:
+        return StudyDefinition.model_validate(data)
+    except ValidationError as exc:
+        raise DefinitionError(format_errors(exc)) from None
+
+
+class StudyFileError(DefinitionError):
+    """A study file that cannot be read as TOML/JSON or is not a valid study. ``errors`` locates
+    each problem: ``loc`` (the field path inside the definition, e.g. ``["structure", "T_eq",
+    0]``; empty for the file as a whole), ``msg`` and ``type`` (``parse`` for unreadable text)."""
+
+    def __init__(self, message: str, errors: list[dict[str, Any]]) -> None:
+        super().__init__(message)
+        self.errors = errors
+
+
+def _field_errors(exc: ValidationError) -> list[dict[str, Any]]:
+    """pydantic's errors as ``{loc, msg, type}`` (JSON-ready: no input, context or URL)."""
+    return [
+        {"loc": list(e["loc"]), "msg": e["msg"], "type": e["type"]}
+        for e in exc.errors(include_url=False, include_context=False, include_input=False)
+    ]
+
+
+def parse_study_file(data: bytes, filename: str | None = None) -> StudyDefinition:
+    """Parse and validate the bytes of a study file: JSON when ``filename`` ends in ``.json``,
+    TOML when it ends in ``.toml``, otherwise JSON if the text starts with ``{`` (UTF-8, an
+    optional BOM). Raise :class:`StudyFileError` (prefixed with ``filename``) naming the fields."""
+    where = f"{filename}: " if filename else ""
+    name = (filename or "").lower()
+    kind = "TOML"
+    try:
+        text = data.decode("utf-8-sig")
+        is_json = name.endswith(".json") or (
+            not name.endswith(".toml") and text.lstrip()[:1] == "{"
+        )
+        kind = "JSON" if is_json else "TOML"
+        raw = json.loads(text) if is_json else tomllib.loads(text)
+    except (UnicodeDecodeError, json.JSONDecodeError, tomllib.TOMLDecodeError) as exc:
+        msg = f"not valid {kind}: {exc}"
+        errors = [{"loc": [], "msg": f"not a study file: {msg}", "type": "parse"}]
+        raise StudyFileError(where + msg, errors) from None
+    if not isinstance(raw, dict):
+        msg = f"definition: expected a table/object, got {type(raw).__name__}"
+        raise StudyFileError(f"{where}{msg}", [{"loc": [], "msg": msg, "type": "parse"}])
+    try:
+        return StudyDefinition.model_validate(raw)
+    except ValidationError as exc:
+        raise StudyFileError(f"{where}{format_errors(exc)}", _field_errors(exc)) from None
+
+
+def load_definition(path: str | Path) -> StudyDefinition:
+    """Read a study file (``.toml`` or ``.json``) and validate it (:func:`parse_study_file`)."""
+    p = Path(path)
+    try:
+        data = p.read_bytes()
+    except OSError as exc:
+        raise DefinitionError(f"{p}: cannot read the study file ({exc.strerror})") from None
+    return parse_study_file(data, str(p))
