@@ -33,4 +33,4 @@ test: lint
 	$(PY) -m pytest -q
 
 clean:
-	rm -rf .venv build *.egg-info
+	rm -rf .venv build dist *.egg-info

@@ -155,6 +155,7 @@ def run_local(workers: int, tmp: Path, rep: int = 0) -> dict[str, float]:
     """The study through the local executor with ``workers`` processes on a fresh SQLite."""
     from service.store import db, studies
     from service.study.schema import parse_definition
+    from worker import local
 
     url = f"sqlite:///{tmp / f'local{workers}-{rep}.db'}"
     with db.session_factory(url)() as s:
@@ -196,6 +197,7 @@ def celery_worker(
     from service.store import db, studies
     from service.store.models import Study
     from service.study.schema import parse_definition
+    from worker import dispatch
 
     admin_url = os.environ.get(
         "RAILQUAKE_BENCH_PG_URL", "postgresql+psycopg://postgres@127.0.0.1:5432/postgres"
@@ -256,6 +258,7 @@ def run_celery(url: str, broker: str, pid: int, workers: int) -> dict[str, float
     from service.store import db, studies
     from service.store.models import Study
     from service.study.schema import parse_definition
+    from worker import dispatch
 
     with db.session_factory(url)() as s:
         study = studies.create_study(s, "bench", parse_definition(STUDY), workers_hint=workers)

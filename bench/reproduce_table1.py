@@ -81,6 +81,15 @@ def _read(path: Path) -> list[dict[str, str]]:
 def summary(csv_dir: Path) -> dict:
     """The numbers docs/reproduction.md compares with the paper, from the exported CSVs."""
     out: dict = {}
+    _outcomes(csv_dir, out)
+    _fig6a(csv_dir, out)
+    _correlation(csv_dir, out)
+    _fig8(csv_dir, out)
+    return out
+
+
+def _outcomes(csv_dir: Path, out: dict) -> None:
+    """Cases by model and status; the detailed cases that did not end ok, by input."""
     cases = _read(csv_dir / "cases.csv")
     counts: dict[str, dict[str, int]] = defaultdict(lambda: defaultdict(int))
     for c in cases:
@@ -94,7 +103,9 @@ def summary(csv_dir: Path) -> dict:
             unl[f"{c['status']} {key}"] += 1
     out["detailed_not_ok_by_input"] = dict(unl)
 
-    # Fig. 6a: detailed vs simplified for light decks, T_in bands
+
+def _fig6a(csv_dir: Path, out: dict) -> None:
+    """Fig. 6a: detailed over simplified peak displacement in bands of the input period."""
     sp = _read(csv_dir / "spectra.csv")
     spec: dict[tuple, dict[float, float]] = defaultdict(dict)
     for r in sp:
@@ -123,7 +134,9 @@ def summary(csv_dir: Path) -> dict:
         fig6a.append(row)
     out["fig6a_det_over_simp"] = fig6a
 
-    # Fig. 6b: correlation grid
+
+def _correlation(csv_dir: Path, out: dict) -> None:
+    """Fig. 6b: the correlation grid."""
     corr = {}
     for r in _read(csv_dir / "correlation.csv"):
         corr[f"{float(r['amplitude_gal']):g}|{float(r['T_eq_s']):g}|{float(r['w_s_kN_m']):g}"] = (
@@ -131,7 +144,10 @@ def summary(csv_dir: Path) -> dict:
         )
     out["correlation"] = corr
 
-    # Fig. 8: ratio bands over T_eq 0.5-1.5 s (the paper's range) and over all T_eq
+
+def _fig8(csv_dir: Path, out: dict) -> None:
+    """Fig. 8: ratio bands over T_eq 0.5-1.5 s (the paper's range) and over all T_eq, and the
+    mean ratio over the grounds of each structure."""
     rat: dict[str, list] = defaultdict(list)
     for r in _read(csv_dir / "ratios.csv"):
         if r["ratio"] == "":
@@ -167,7 +183,6 @@ def summary(csv_dir: Path) -> dict:
             f"{T:g}|{w:g}": float(np.mean(v)) for (T, w), v in sorted(grid.items())
         }
     out["fig8_bands"] = bands8
-    return out
 
 
 def _lag(ph: dict[str, float], x: str, y: str) -> float:

@@ -1,6 +1,7 @@
 """Sensitivity of the paper's headline metrics to the detailed model's estimated parameters.
 
-One estimated parameter at a time over its range (docs/architecture.md §4.3, docs/calibration.md), all
+One estimated parameter at a time over its range (docs/architecture.md §4.3,
+docs/calibration.md), all
 others at the calibrated defaults, on a reduced Table 1 grid:
 
 - structures: T_eq 0.5 / 1.0 s x w_s 18 / 350 kN/m (k_hy 0.5, k_hmax 0.6, standard hysteresis);

@@ -4,7 +4,8 @@ Run ``.venv/bin/python docs/make_design_spectra.py`` to regenerate the file. Eve
 here is described in docs/motions.md ("Target spectra"); the CSV's provenance column repeats it
 row by row.
 
-Source values (docs/architecture.md §5, the 5 %-damped spectra of RTRI's standard waves) exist for L2-I and
+Source values (docs/architecture.md §5, the 5 %-damped spectra of RTRI's standard waves) exist
+for L2-I and
 L2-II on G1 and G3 at T = 0.1 ... 3.0 s, with their PGAs. Everything else is an estimate:
 
 * PGA row: Sa at T = 0.02 s is taken as the PGA (a 50 Hz oscillator follows the ground).

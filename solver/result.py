@@ -2,11 +2,21 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
+from functools import cache
 
 import numpy as np
 
 STATUSES = ("ok", "wheel_unloaded", "derailed", "diverged")
+_BUILTIN_SCALARS = (float, int, str, bool)
+_SCALARS = (bool, int, float, str, np.floating, np.integer)
+
+
+@cache
+def _field_names(cls: type) -> tuple[str, ...]:
+    """The dataclass fields of a result class (looked up once per class: a store calls
+    :meth:`Result.summary` for every case it keeps)."""
+    return tuple(f.name for f in fields(cls))
 
 
 @dataclass
@@ -49,13 +59,13 @@ class Result:
 
         This is what a store keeps for a case: SI units, names as the attributes.
         """
-        from dataclasses import fields
-
         out: dict[str, float | int | str] = {}
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if isinstance(value, (bool, int, float, str, np.floating, np.integer)):
-                out[f.name] = value.item() if isinstance(value, np.generic) else value
+        for name in _field_names(type(self)):
+            value = getattr(self, name)
+            if value.__class__ in _BUILTIN_SCALARS:
+                out[name] = value
+            elif isinstance(value, _SCALARS):
+                out[name] = value.item() if isinstance(value, np.generic) else value
         for k, v in self.energy.items():
             out[f"energy_{k}"] = float(v)
         for k, v in self.extra.items():

@@ -27,7 +27,7 @@ from service.store import studies
 from service.store.db import session_factory
 from service.store.models import Case, MotionRow, ResultRow, Study, utcnow
 from service.store.motions import motion_from_row
-from service.store.results import insert_results, result_row
+from service.store.results import insert_results, result_values
 from service.study.compute import compute_case
 from service.study.expansion import CaseCoords
 from service.study.schema import StudyDefinition
@@ -172,8 +172,15 @@ def _load(
         defn = StudyDefinition.model_validate(study.definition)
         has_result = select(ResultRow.case_id).where(ResultRow.case_id == Case.id).exists()
         rows = s.execute(  # Core rows (no ORM objects), in insertion order: the index order
-            select(Case.id, Case.model, Case.T_eq, Case.w_s, Case.wave, Case.amplitude_gal,
-                   Case.period_s)  # fmt: skip
+            select(
+                Case.id,
+                Case.model,
+                Case.T_eq,
+                Case.w_s,
+                Case.wave,
+                Case.amplitude_gal,
+                Case.period_s,
+            )  # fmt: skip
             .where(Case.study_id == study_id, Case.batch == batch, ~has_result)
             .order_by(Case.id)
         ).all()
@@ -197,7 +204,7 @@ def _compute(
     cases: list[tuple[int, CaseCoords]],
     records: dict[int, Motion],
     report: BatchReport,
-) -> list[dict[str, Any]]:
+) -> list[tuple[Any, ...]]:
     """The result rows of ``cases``, with the solver's wall and CPU time of each; a failing
     case fails the study (:class:`BatchError`)."""
 
@@ -220,6 +227,6 @@ def _compute(
         dt_case, cpu_case = wall() - t0, cpu() - c0
         report.solver_s += dt_case
         report.solver_cpu_s += cpu_case
-        rows.append(result_row(case_id, study_id, res, dt_case, cpu_case, version, now))
+        rows.append(result_values(case_id, study_id, res, dt_case, cpu_case, version, now))
     report.n_computed = len(rows)
     return rows

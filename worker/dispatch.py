@@ -12,7 +12,7 @@
 - :func:`cancel_study`: pending batches then do nothing when a worker takes them, the local
   executor drops them, and the batches already running finish.
 
-An unreachable broker raises RuntimeError before anything is stored or claimed.
+An unreachable broker raises :class:`BrokerUnavailable` before anything is stored or claimed.
 """
 
 from __future__ import annotations
@@ -34,23 +34,37 @@ from service.store.studies import (
 from service.study.schema import StudyDefinition
 from worker.local import run_local
 
-__all__ = ["StudyBusy", "cancel_study", "dispatch_celery", "resume_study", "submit_study"]
+__all__ = [
+    "BrokerUnavailable",
+    "StudyBusy",
+    "cancel_study",
+    "dispatch_celery",
+    "resume_study",
+    "submit_study",
+]
+
+
+class BrokerUnavailable(RuntimeError):
+    """The broker does not answer, or Celery is not installed (the API answers 503)."""
 
 
 def _broker(broker_url: str | None) -> str | None:
-    """The broker to use (argument, else settings), checked reachable (RuntimeError), or None.
+    """The broker to use (argument, else settings), checked reachable, or None.
     Celery is imported only then: it is an optional dependency (``railquake[celery]``)."""
     url = broker_url or get_settings().broker_url
     if url:
-        from worker.celery_app import check_broker
+        try:
+            from worker.celery_app import check_broker
 
-        check_broker(url)
+            check_broker(url)
+        except RuntimeError as exc:
+            raise BrokerUnavailable(str(exc)) from None
     return url
 
 
 def dispatch_celery(session: Session, study: Study, broker_url: str) -> int:
     """Send one Celery task per pending batch of the (claimed) ``study``; return the number sent.
-    A failure half-way marks the study failed and raises RuntimeError."""
+    A failure half-way marks the study failed and raises :class:`BrokerUnavailable`."""
     from worker.celery_app import get_app
 
     app = get_app(broker_url)
@@ -68,7 +82,7 @@ def dispatch_celery(session: Session, study: Study, broker_url: str) -> int:
         study.status = "failed"
         study.error = msg
         session.commit()
-        raise RuntimeError(msg) from None
+        raise BrokerUnavailable(msg) from None
     return len(batches)
 
 
@@ -83,7 +97,7 @@ def submit_study(
 
     ``workers_hint``: the parallelism the batch sizing aims at (default: the local workers).
     Raises StudyTooLarge / NotRunnable / DefinitionError for a study that cannot run, and
-    RuntimeError for an unreachable broker, before anything is stored.
+    :class:`BrokerUnavailable`, before anything is stored.
     """
     url = _broker(broker_url)
     hint = workers_hint or get_settings().resolved_local_workers()
@@ -105,7 +119,7 @@ def resume_study(
     """Claim the study ``study_id`` for a new run of its missing cases and, with a broker,
     dispatch them; without one the study is left queued for the local executor (the caller
     starts it). Raises NotFound, :class:`StudyBusy` (queued or running without ``force``, or
-    resumed by someone else at the same moment) or RuntimeError (broker unreachable: the study
+    resumed by someone else at the same moment) or :class:`BrokerUnavailable` (the study
     unchanged)."""
     study = get_owned_study(session, owner, study_id)
     if study.status == "done":

@@ -53,6 +53,15 @@ class LocalReport:
     cancelled: bool = False
     reports: list[BatchReport] = field(default_factory=list)
 
+    def add(self, r: BatchReport) -> None:
+        """Account one batch's report."""
+        self.reports.append(r)
+        self.n_computed += r.n_computed
+        self.solver_s += r.solver_s
+        self.solver_cpu_s += r.solver_cpu_s
+        self.batch_wall_s += r.wall_s
+        self.batch_cpu_s += r.cpu_s
+
 
 def _child_init() -> None:
     """Pool initializer: new connections for the parent's engines (whose compiled statements are
@@ -83,6 +92,34 @@ def _counts(db_url: str | None, study_id: int) -> tuple[str, int, int, set[str]]
         )
 
 
+def _collect(
+    finished: set[Future[BatchReport]],
+    futures: dict[Future[BatchReport], tuple[int, int]],
+    submit: Callable[[int], Future[BatchReport]],
+    account: Callable[[BatchReport], None],
+) -> list[int]:
+    """Account the ``finished`` futures (removed from ``futures``, which maps each to its batch
+    and tries) and resubmit those that failed with a transient database error, up to
+    :data:`MAX_RETRIES` times; return the batches lost to a broken pool ([] if none). What
+    finished before a break is still accounted."""
+    broken: list[int] = []
+    for f in finished:
+        b, tries = futures.pop(f)
+        try:
+            account(f.result())
+        except BrokenProcessPool:
+            broken.append(b)
+        except OperationalError:
+            if tries >= MAX_RETRIES:
+                raise
+            time.sleep(0.2 * (tries + 1))
+            try:
+                futures[submit(b)] = (b, tries + 1)
+            except BrokenProcessPool:  # broke meanwhile
+                broken.append(b)
+    return broken
+
+
 def _pool_pass(
     study_id: int,
     db_url: str | None,
@@ -100,38 +137,25 @@ def _pool_pass(
         max_workers=min(workers, len(batches)), mp_context=ctx, initializer=_child_init
     )
     futures: dict[Future[BatchReport], tuple[int, int]] = {}
+
+    def submit(b: int) -> Future[BatchReport]:
+        return pool.submit(run_batch, study_id, b, db_url, expected_hash)
+
     try:
         for b in batches:
-            futures[pool.submit(run_batch, study_id, b, db_url, expected_hash)] = (b, 0)
+            futures[submit(b)] = (b, 0)
         last_poll = time.perf_counter()
         while futures:
             finished, _ = wait(list(futures), timeout=POLL_S, return_when=FIRST_COMPLETED)
-            broken: list[int] = []
-            for f in finished:
-                b, tries = futures.pop(f)
-                try:  # after a break, what finished before it is still accounted
-                    account(f.result())
-                except BrokenProcessPool:
-                    broken.append(b)
-                    continue
-                except OperationalError:
-                    if tries >= MAX_RETRIES:
-                        raise
-                    time.sleep(0.2 * (tries + 1))
-                    try:
-                        nf = pool.submit(run_batch, study_id, b, db_url, expected_hash)
-                    except BrokenProcessPool:  # broke meanwhile
-                        return sorted(broken + [b] + [fb for fb, _ in futures.values()])
-                    futures[nf] = (b, tries + 1)
+            broken = _collect(finished, futures, submit, account)
             if broken:
                 return sorted(broken + [fb for fb, _ in futures.values()])
             if time.perf_counter() - last_poll >= POLL_S:
                 last_poll = time.perf_counter()
                 if _counts(db_url, study_id)[0] == "cancelled":
                     report.cancelled = True
-                    for f in list(futures):
-                        if f.cancel():
-                            futures.pop(f)
+                    for f in [f for f in futures if f.cancel()]:
+                        futures.pop(f)
         return []
     except KeyboardInterrupt:
         # cancelled before the pool is shut down: batches handed to a process but not started
@@ -194,6 +218,38 @@ def _run_surviving_crashes(
     )
 
 
+def _run_pool(
+    study_id: int,
+    db_url: str | None,
+    expected_hash: str,
+    report: LocalReport,
+    account: Callable[[BatchReport], None],
+    batches: list[int],
+    models: set[str],
+) -> None:
+    """Run ``batches`` in a process pool of ``report.workers`` forked from this process once
+    the kernels are loaded and the batch's statements compiled; Ctrl-C cancels the study."""
+    warm_up(models)
+    # compile the batch's statements once here rather than in every child (~20 ms each)
+    try:
+        prepare_batches(study_id, db_url, expected_hash)
+    except OperationalError:
+        pass  # transient ("database is locked"): the batches check and retry themselves
+    # the forked children inherit the parent's objects (modules, numba dispatchers) in the
+    # permanent generation: their garbage collections neither scan them nor write to their
+    # pages (no copy-on-write of the parent's heap); undone when the pool is shut down
+    gc.freeze()
+    try:
+        run = functools.partial(_pool_pass, study_id, db_url, expected_hash, report, account)
+        _run_surviving_crashes(run, batches, report.workers, study_id, db_url)
+    except KeyboardInterrupt:
+        mark_cancelled(session_factory(db_url), study_id)
+        report.cancelled = True
+        raise
+    finally:
+        gc.unfreeze()
+
+
 def run_local(
     study_id: int,
     workers: int | None = None,
@@ -229,12 +285,7 @@ def run_local(
 
     def account(r: BatchReport) -> None:
         nonlocal done
-        report.reports.append(r)
-        report.n_computed += r.n_computed
-        report.solver_s += r.solver_s
-        report.solver_cpu_s += r.solver_cpu_s
-        report.batch_wall_s += r.wall_s
-        report.batch_cpu_s += r.cpu_s
+        report.add(r)
         done += r.n_written
         if on_progress:
             on_progress(done, n_cases)
@@ -246,25 +297,7 @@ def run_local(
                 break
             account(run_batch(study_id, b, db_url, expected_hash))
     elif batches:
-        warm_up(models)
-        # compile the batch's statements once here rather than in every child (~20 ms each)
-        try:
-            prepare_batches(study_id, db_url, expected_hash)
-        except OperationalError:
-            pass  # transient ("database is locked"): the batches check and retry themselves
-        # the forked children inherit the parent's objects (modules, numba dispatchers) in the
-        # permanent generation: their garbage collections neither scan them nor write to their
-        # pages (no copy-on-write of the parent's heap); undone when the pool is shut down
-        gc.freeze()
-        try:
-            run = functools.partial(_pool_pass, study_id, db_url, expected_hash, report, account)
-            _run_surviving_crashes(run, batches, n_workers, study_id, db_url)
-        except KeyboardInterrupt:
-            mark_cancelled(session_factory(db_url), study_id)
-            report.cancelled = True
-            raise
-        finally:
-            gc.unfreeze()
+        _run_pool(study_id, db_url, expected_hash, report, account, batches, models)
     status, done, n_cases, _ = _counts(db_url, study_id)
     report.status = status
     report.cancelled = report.cancelled or status == "cancelled"

@@ -10,8 +10,6 @@ answer shapes as they are; domain errors become HTTP answers in the handlers
 from __future__ import annotations
 
 from importlib import resources
-from importlib.metadata import PackageNotFoundError
-from importlib.metadata import version as _pkg_version
 from pathlib import Path
 from typing import Any
 
@@ -23,20 +21,12 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from service.api import errors
 from service.api.cache import ResultCache, Warmer, warm_job
-from service.api.settings import ApiSettings
+from service.api.settings import ApiSettings, railquake_version
 from service.settings import Settings
 
 __all__ = ["ApiSettings", "create_app", "plotly_js_path", "railquake_version"]
 
 DASHBOARD_DIR = Path(__file__).resolve().parent / "dashboard"
-
-
-def railquake_version() -> str:
-    """The installed railquake version ("0+unknown" when not installed)."""
-    try:
-        return _pkg_version("railquake")
-    except PackageNotFoundError:  # pragma: no cover - running from a bare checkout
-        return "0+unknown"
 
 
 def plotly_js_path() -> Path:

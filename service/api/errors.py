@@ -13,7 +13,7 @@ exception                                     status  ``detail``
 ``service.study.compute.NotRunnable``         422     ``[{loc: ["body", *field], msg, type}]``
 ``service.study.schema.DefinitionError``      422     ``[{loc, msg, type}]`` per field; a study
                                                       file's under ``["body", "file", ...]``
-:class:`BrokerUnavailable`                    503     message
+``worker.dispatch.BrokerUnavailable``         503     message
 ============================================  ======  =========================================
 """
 
@@ -29,13 +29,9 @@ from service.store.studies import NotFound
 from service.study.compute import NotRunnable
 from service.study.expansion import StudyTooLarge
 from service.study.schema import DefinitionError, StudyFileError
-from worker.dispatch import StudyBusy
+from worker.dispatch import BrokerUnavailable, StudyBusy
 
-__all__ = ["BrokerUnavailable", "field_errors", "register", "unprocessable"]
-
-
-class BrokerUnavailable(RuntimeError):
-    """The broker does not answer (dispatch's RuntimeError, raised again by the API as this)."""
+__all__ = ["field_errors", "register", "unprocessable"]
 
 
 def field_errors(

@@ -10,6 +10,7 @@ from pydantic import BaseModel
 from sqlalchemy import Engine, text
 
 from service.api.deps import EngineDep, SettingsDep
+from service.api.settings import railquake_version
 
 router = APIRouter(tags=["health"])
 
@@ -80,8 +81,6 @@ def health(response: Response, engine: EngineDep, settings: SettingsDep) -> Heal
 
     No token needed. ``broker`` is null when no broker is configured (the local executor).
     """
-    from service.api.app import railquake_version  # app imports the routes
-
     url = settings.broker_url
     database = _probe(lambda: _ping_database(engine))
     broker = _probe(lambda: _ping_broker(url)) if url else None

@@ -15,6 +15,7 @@ from typing import Annotated, Any, Literal
 import numpy as np
 from fastapi import APIRouter, File, Form, Query, UploadFile, status
 from pydantic import BaseModel
+from sqlalchemy.orm import Session
 
 from service.api.deps import CurrentOwner, MotionId, SessionDep, SettingsDep
 from service.api.errors import unprocessable
@@ -26,6 +27,21 @@ from solver.motion import Motion
 router = APIRouter(prefix="/motions", tags=["motions"])
 
 Format = Literal["at2", "knet", "two-column", "one-column"]
+
+#: the multipart fields of an upload besides its file
+FormatForm = Annotated[
+    Format | None, Form(description="record format; detected from the content when omitted")
+]
+DtForm = Annotated[
+    float | None, Form(gt=0, le=10, description="sample interval, s (column formats)")
+]
+UnitForm = Annotated[
+    str | None,
+    Form(max_length=16, description="acceleration unit: gal, m/s2, g, cm/s2 (column formats)"),
+]
+NameForm = Annotated[
+    str | None, Form(max_length=200, description="a label (default: the file name)")
+]
 
 
 class MotionOut(BaseModel):
@@ -114,6 +130,25 @@ def _parse(
         raise unprocessable("file", str(exc)) from None
 
 
+def _store(
+    session: Session, owner: str, label: str, motion: Motion, format: str | None
+) -> MotionRow:
+    """Store a parsed record of ``owner`` (samples in m/s^2, the parser's metadata and PGA)."""
+    meta = _jsonable(dict(motion.meta))
+    meta["pga_gal"] = float(motion.pga_gal)
+    return motions.store_motion(
+        session,
+        owner,
+        label,
+        motion.acc,
+        motion.dt,
+        units="m/s2",
+        kind="record",
+        source_format=str(motion.meta.get("source_format") or format or "") or None,
+        meta=meta,
+    )
+
+
 def _spectrum(
     row: MotionRow, damping: float, periods: int, t_min: float, t_max: float
 ) -> MotionSpectrum:
@@ -149,37 +184,15 @@ def upload_motion(
     session: SessionDep,
     settings: SettingsDep,
     file: Annotated[UploadFile, File(description="the record file (.AT2, K-NET ASCII, text)")],
-    format: Annotated[
-        Format | None, Form(description="record format; detected from the content when omitted")
-    ] = None,
-    dt: Annotated[
-        float | None, Form(gt=0, le=10, description="sample interval, s (column formats)")
-    ] = None,
-    unit: Annotated[
-        str | None,
-        Form(max_length=16, description="acceleration unit: gal, m/s2, g, cm/s2 (column formats)"),
-    ] = None,
-    name: Annotated[
-        str | None, Form(max_length=200, description="a label (default: the file name)")
-    ] = None,
+    format: FormatForm = None,
+    dt: DtForm = None,
+    unit: UnitForm = None,
+    name: NameForm = None,
 ) -> MotionOut:
     """Store a recorded ground motion; 201 with its metadata."""
     data = read_upload(file, settings.max_upload_bytes)
     label = (name or file.filename or "record").strip()[:200] or "record"
-    motion = _parse(data, label, format, dt, unit)
-    meta = _jsonable(dict(motion.meta))
-    meta["pga_gal"] = float(motion.pga_gal)
-    row = motions.store_motion(
-        session,
-        owner,
-        label,
-        motion.acc,
-        motion.dt,
-        units="m/s2",
-        kind="record",
-        source_format=str(motion.meta.get("source_format") or format or "") or None,
-        meta=meta,
-    )
+    row = _store(session, owner, label, _parse(data, label, format, dt, unit), format)
     session.commit()
     return _out(row)
 

@@ -2,22 +2,23 @@
 
 They call :func:`solver.static_analysis.pushover` / :func:`~solver.static_analysis.cyclic` (a rigid
 structure and a slowly increasing lateral acceleration; seconds of compute). The curves depend on
-nothing but the vehicle preset, so each is computed once per process and cached. When the installed
-railquake has no detailed model the endpoints answer 503 saying so.
+nothing but the vehicle preset, so each is computed once per process and cached.
 """
 
 from __future__ import annotations
 
-import importlib
 import math
 import threading
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
-from fastapi import APIRouter, HTTPException, status
+from fastapi import APIRouter
 from pydantic import BaseModel, Field
 
 from service.api.deps import CurrentOwner
+from solver.static_analysis import cyclic as cyclic_analysis
+from solver.static_analysis import pushover as pushover_analysis
 
 router = APIRouter(prefix="/vehicle", tags=["vehicle"])
 
@@ -41,19 +42,6 @@ class StaticCurveOut(BaseModel):
     vertical_stopper_coefficient: float | None = None
     n_points_full: int
     note: str | None = None
-
-
-def _module() -> Any:
-    try:
-        return importlib.import_module("solver.static_analysis")
-    except ImportError as exc:
-        raise HTTPException(
-            status_code=status.HTTP_503_SERVICE_UNAVAILABLE,
-            detail=(
-                "the vehicle's static analyses are not available: this railquake build has no "
-                f"detailed vehicle model (solver.static_analysis: {exc})"
-            ),
-        ) from None
 
 
 def _num(x: Any) -> float | None:
@@ -82,32 +70,23 @@ def _shape(loading: str, curve: Any) -> StaticCurveOut:
     )
 
 
+_ANALYSES: dict[str, Callable[[], Any]] = {"pushover": pushover_analysis, "cyclic": cyclic_analysis}
+
+
 def _curve(loading: str) -> StaticCurveOut:
-    module = _module()
     with _lock:
         if loading not in _cache:
-            fn = getattr(module, loading, None)
-            if fn is None:
-                raise HTTPException(
-                    status_code=status.HTTP_503_SERVICE_UNAVAILABLE,
-                    detail=f"solver.static_analysis has no {loading}() in this build",
-                )
-            _cache[loading] = _shape(loading, fn())
+            _cache[loading] = _shape(loading, _ANALYSES[loading]())
     return _cache[loading]
 
 
-RESPONSES: dict[int | str, dict[str, Any]] = {
-    503: {"description": "the detailed vehicle model is not available"}
-}
-
-
-@router.get("/pushover", response_model=StaticCurveOut, responses=RESPONSES)
+@router.get("/pushover", response_model=StaticCurveOut)
 def pushover(owner: CurrentOwner) -> StaticCurveOut:
     """Pushover curve of the default car (the paper's Fig. 5a; computed once, a few seconds)."""
     return _curve("pushover")
 
 
-@router.get("/cyclic", response_model=StaticCurveOut, responses=RESPONSES)
+@router.get("/cyclic", response_model=StaticCurveOut)
 def cyclic(owner: CurrentOwner) -> StaticCurveOut:
     """Cyclic-loading curve of the default car (the paper's Fig. 5b; computed once)."""
     return _curve("cyclic")

@@ -1,9 +1,7 @@
 """Submitting and resuming studies the way the API server runs them: worker.dispatch's policy
 (the CLI's too), then, without a broker, the study's batches in a local process pool in a
-background thread of this server. An unreachable broker is :class:`BrokerUnavailable` (503).
-
-Domain errors (StudyTooLarge, NotRunnable, StudyBusy, NotFound) pass through to the app's
-handlers (:mod:`service.api.errors`).
+background thread of this server. Domain errors (StudyTooLarge, NotRunnable, StudyBusy,
+NotFound, BrokerUnavailable) pass through to the app's handlers (:mod:`service.api.errors`).
 """
 
 from __future__ import annotations
@@ -11,7 +9,6 @@ from __future__ import annotations
 from sqlalchemy.orm import Session
 
 from service.api.envelopes import StudyCreated
-from service.api.errors import BrokerUnavailable
 from service.api.settings import ApiSettings
 from service.store.models import Study
 from service.study.schema import StudyDefinition
@@ -32,10 +29,7 @@ def submit(
     session: Session, owner: str, settings: ApiSettings, defn: StudyDefinition
 ) -> StudyCreated:
     """Store ``defn`` as a study of ``owner``, dispatch or start it; its id and size."""
-    try:
-        study = dispatch.submit_study(session, owner, defn, broker_url=settings.broker_url)
-    except RuntimeError as exc:  # dispatch's unreachable broker
-        raise BrokerUnavailable(str(exc)) from None
+    study = dispatch.submit_study(session, owner, defn, broker_url=settings.broker_url)
     _run_locally(study, settings)
     return StudyCreated.of(study)
 
@@ -44,10 +38,7 @@ def resume(
     session: Session, owner: str, settings: ApiSettings, study_id: int, force: bool = False
 ) -> None:
     """Compute the missing cases of study ``study_id`` (:func:`worker.dispatch.resume_study`)."""
-    try:
-        study = dispatch.resume_study(
-            session, owner, study_id, broker_url=settings.broker_url, force=force
-        )
-    except RuntimeError as exc:  # dispatch's unreachable broker
-        raise BrokerUnavailable(str(exc)) from None
+    study = dispatch.resume_study(
+        session, owner, study_id, broker_url=settings.broker_url, force=force
+    )
     _run_locally(study, settings)

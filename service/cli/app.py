@@ -27,6 +27,7 @@ tokens.register(app)
 db_app = typer.Typer(help="The database (SQLite by default, RAILQUAKE_DATABASE_URL).")
 app.add_typer(db_app, name="db")
 
+
 @app.command()
 def version() -> None:
     """Print the railquake version."""

@@ -39,7 +39,6 @@ def token_list(
 ) -> None:
     """List the stored tokens (id, name, owner, created, last used); never the tokens."""
 
-
     with db.session_scope() as session:
         q = select(ApiToken).order_by(ApiToken.id)
         if owner:

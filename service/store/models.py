@@ -1,4 +1,5 @@
-"""SQLAlchemy 2 models of the store (docs/architecture.md §8): studies, cases, results, motions, api_tokens.
+"""SQLAlchemy 2 models of the store (docs/architecture.md §8): studies, cases, results, motions,
+api_tokens.
 
 Units: SI in every column (s, m, m/s^2, N) except where the column name says otherwise
 (``w_s`` kN/m, ``amplitude_gal`` gal). Database column names are lower case (``t_eq``,
@@ -66,7 +67,8 @@ class Study(Base):
     railquake_version: Mapped[str] = mapped_column(String(64))
     status: Mapped[str] = mapped_column(String(16), default="queued")
     n_cases: Mapped[int] = mapped_column(Integer, default=0)
-    #: results stored, kept by the transaction that stores them (service.store.results.insert_results)
+    #: results stored, kept by the transaction that stores them
+    #: (service.store.results.insert_results)
     n_results: Mapped[int] = mapped_column(Integer, default=0, server_default="0")
     n_batches: Mapped[int] = mapped_column(Integer, default=0)
     #: estimated compute of the whole study, s (the batch-sizing cost model)

@@ -10,7 +10,11 @@ from __future__ import annotations
 import hashlib
 import hmac
 import secrets
-from typing import Any
+
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from service.store.models import ApiToken, utcnow
 
 TOKEN_PREFIX = "rq_"
 TOKEN_BYTES = 32  # 256 bits of randomness
@@ -38,14 +42,11 @@ def token_matches(token: str, stored_hash: str) -> bool:
     return digests_equal(hash_token(token), stored_hash)
 
 
-def create_token(session: Any, name: str, owner: str) -> str:
+def create_token(session: Session, name: str, owner: str) -> str:
     """Store a new token named ``name`` for ``owner``; return the token (shown once, not stored).
 
-    Only its SHA-256 hex digest goes into ``api_tokens``. ``session`` is a SQLAlchemy Session;
-    the caller commits.
+    Only its SHA-256 hex digest goes into ``api_tokens``; the caller commits.
     """
-    from service.store.models import ApiToken
-
     name = (name or "").strip()
     owner = (owner or "").strip()
     if not name or len(name) > 200:
@@ -58,17 +59,13 @@ def create_token(session: Any, name: str, owner: str) -> str:
     return token
 
 
-def owner_for_token(session: Any, token: str, touch: bool = True) -> str | None:
+def owner_for_token(session: Session, token: str, touch: bool = True) -> str | None:
     """The owner of ``token``, or None when no stored token matches.
 
     The token is hashed, the row found by its digest and the digests compared in constant time.
     With ``touch`` the row's ``last_used_at`` is set to now (at most once a minute, so that a
     busy dashboard does not write on every request); the caller commits.
     """
-    from sqlalchemy import select
-
-    from service.store.models import ApiToken, utcnow
-
     digest = hash_token(token)
     row = session.execute(
         select(ApiToken).where(ApiToken.token_hash == digest)
@@ -82,4 +79,4 @@ def owner_for_token(session: Any, token: str, touch: bool = True) -> str | None:
             last = last.replace(tzinfo=now.tzinfo)
         if last is None or (now - last).total_seconds() > 60:
             row.last_used_at = now
-    return row.owner
+    return str(row.owner)

@@ -10,6 +10,8 @@ from solver.motion import MAX_SAMPLES
 from solver.units import GAL, G
 
 AT2 = "RSN6_IMPVALL.I_I-ELC180-hor1.AT2"
+
+
 def knet_text(
     counts: np.ndarray,
     freq: str = "100Hz",

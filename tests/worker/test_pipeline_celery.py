@@ -21,7 +21,7 @@ from service.study.schema import parse_definition
 from worker import dispatch, local
 
 pytestmark = pytest.mark.services
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 VISIBILITY_S = 2.0
 
 # simplified cases made slow on purpose (dt = 0.1 ms, long periods): ~0.05-0.2 s each
@@ -283,7 +283,7 @@ def test_batch_that_kills_every_pool_process_fails_the_study(
         "    return real(defn, c, records, record)\n"
         "wb.compute_case = dies\n"
         "sys.argv = ['railquake', 'worker', '-c', '1', '--loglevel', 'INFO']\n"
-        "from service.cli import main\n"
+        "from service.cli.app import main\n"
         "main()\n"
     )
     log = tmp_path / "worker.log"

@@ -11,10 +11,10 @@ from sqlalchemy import func, select
 
 import solver
 from service.settings import get_settings
-from service.store import db, queries, studies
+from service.store import case_reads, db, result_grids, studies, study_reads
 from service.store.models import Case, ResultRow, Study
-from service.study.schema import parse_definition
 from service.study.compute import NotRunnable
+from service.study.schema import parse_definition
 from worker import batch as wb
 from worker import dispatch, local
 from worker.recompute import recompute_case
@@ -31,14 +31,12 @@ def definition(**over):  # type: ignore[no-untyped-def]
     return parse_definition(d)
 
 
-def stored_peaks(url: str, sid: int) -> dict[tuple, tuple[float, str]]:
+def stored_peaks(url: str, sid: int) -> dict[tuple, tuple[float | None, str]]:
+    """(model, T_eq, w_s, wave, amplitude, period) -> (max_disp_mm, status) of the stored cases."""
     with db.session_factory(url)() as s:
-        cases, _ = queries.list_cases(s, get_settings().local_owner, sid, limit=10_000)
+        cases, _ = case_reads.list_cases(s, get_settings().local_owner, sid, limit=10_000)
     return {
-        (c.model, c.T_eq, c.w_s, c.wave, c.amplitude_gal, c.period_s): (
-            c.result["max_disp_m"],
-            c.result["status"],
-        )
+        (c.model, c.T_eq, c.w_s, c.wave, c.amplitude_gal, c.period_s): (c.max_disp_mm, c.status)
         for c in cases
     }
 
@@ -60,7 +58,7 @@ def test_pool_results_equal_direct_solver_calls(rq_env, sqlite_url):
     assert len(peaks) == 48
     for (_model, T, w, _wave, amp, period), (d, status) in peaks.items():
         ref = solver.run_simplified(solver.Structure(T, w), solver.Motion.sine(period, amp))
-        assert d == ref.max_disp_m and status == ref.status  # bit-identical
+        assert d == ref.max_disp_m * 1e3 and status == ref.status  # bit-identical (mm)
     # running it again changes nothing
     again = local.run_local(study.id, workers=2, db_url=sqlite_url)
     assert again.n_computed == 0 and stored_peaks(sqlite_url, study.id) == peaks
@@ -82,8 +80,8 @@ def test_inline_equals_pool_and_solver_dt_is_used(rq_env, sqlite_url):
         dts = set(s.scalars(select(ResultRow.dt).where(ResultRow.study_id == a.id)))
         assert dts == {0.002}
         # the stored summary (columns + JSON) is the solver's Result.summary()
-        cases, _ = queries.list_cases(s, owner, a.id, limit=1)
-        c = queries.get_case(s, owner, a.id, cases[0].id)
+        cases, _ = case_reads.list_cases(s, owner, a.id, limit=1)
+        c = case_reads.get_case(s, owner, a.id, cases[0].id)
         ref = solver.run_simplified(
             solver.Structure(c.T_eq, c.w_s),
             solver.Motion.sine(c.period_s, c.amplitude_gal),
@@ -137,7 +135,7 @@ def test_failing_case_fails_the_study_with_its_message(rq_env, sqlite_url, monke
     with pytest.raises(wb.BatchError, match="synthetic failure"):
         local.run_local(study.id, db_url=sqlite_url, inline=True)
     with db.session_factory(sqlite_url)() as s:
-        info = queries.study_status(s, owner, study.id)
+        info = study_reads.study_status(s, owner, study.id)
     assert info.status == "failed" and "FloatingPointError: synthetic failure" in info.error
 
 
@@ -203,13 +201,13 @@ def test_a_few_detailed_cases(rq_env, sqlite_url):
     rep = local.run_local(study.id, db_url=sqlite_url, inline=True)
     assert rep.status == "done"
     with db.session_factory(sqlite_url)() as s:
-        cases, _ = queries.list_cases(s, owner, study.id, model="detailed")
+        cases, _ = case_reads.list_cases(s, owner, study.id, model="detailed")
         for c in cases:
             direct = recompute_case(s, owner, study.id, c.id, record=False)
-            assert c.result["max_disp_m"] == direct.max_disp_m  # deterministic rerun
-            assert c.result["status"] in ("ok", "wheel_unloaded", "derailed", "diverged")
-            assert c.result["max_flange_force_N"] is not None
-        grid = queries.correlation_grid(s, owner, study.id)
+            assert c.max_disp_mm == direct.max_disp_m * 1e3  # deterministic rerun
+            assert c.status in ("ok", "wheel_unloaded", "derailed", "diverged")
+            assert c.max_flange_force_kN is not None
+        grid = result_grids.correlation_grid(s, owner, study.id)
         assert len(grid) == 1 and grid[0].n_points[0][0] + grid[0].n_excluded[0][0] == 2
 
 

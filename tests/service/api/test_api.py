@@ -16,7 +16,7 @@ import os
 import time
 from collections.abc import Iterator
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import httpx
 import numpy as np
@@ -29,7 +29,7 @@ if TYPE_CHECKING:
 
 pytest_plugins = ["api_fixtures"]
 
-STUDY = {
+STUDY: dict[str, Any] = {
     "name": "api-happy-path",
     "models": ["simplified", "detailed"],
     "structure": {"T_eq": [0.5, 1.0], "w_s": [18, 300]},
@@ -110,7 +110,12 @@ def test_result_cache_computes_each_key_once() -> None:
 
     done = threading.Event()
     jobs: list[tuple[str, int]] = []
-    warmer = Warmer(lambda owner, sid: (jobs.append((owner, sid)), done.set()))
+
+    def job(owner: str, sid: int) -> None:
+        jobs.append((owner, sid))
+        done.set()
+
+    warmer = Warmer(job)
     assert warmer.warm("me", 1) and not warmer.warm("me", 1)
     assert done.wait(5) and jobs == [("me", 1)]
     warmer.shutdown()
@@ -124,12 +129,11 @@ def test_domain_errors_are_answered_by_the_app_handlers() -> None:
     from sqlalchemy import create_engine
 
     from service.api.app import create_app
-    from service.api.errors import BrokerUnavailable
     from service.store.studies import NotFound
     from service.study.compute import NotRunnable
     from service.study.expansion import StudyTooLarge
     from service.study.schema import DefinitionError, parse_study_file
-    from worker.dispatch import StudyBusy
+    from worker.dispatch import BrokerUnavailable, StudyBusy
 
     def bad_file() -> None:
         parse_study_file(b'{"name": "x"}', "s.json")
@@ -632,3 +636,26 @@ def test_cli_token_create(api_stack: ApiStack, monkeypatch: pytest.MonkeyPatch) 
         reset_settings()
     r = httpx.get(api_stack.base_url + "/studies", headers={"Authorization": f"Bearer {token}"})
     assert r.status_code == 401
+
+
+def test_resume_of_a_running_study_needs_force(api_stack: ApiStack, alice: httpx.Client) -> None:
+    """The CLI's policy too (worker.dispatch): a queued or running study is 409, since its
+    batches may be on their way; ``?force=true`` takes it for an interrupted run and resumes it,
+    and every case is stored once."""
+    from service.store import db
+    from service.store.models import Study
+
+    r = alice.post("/studies", json={**STUDY, "name": "interrupted"})
+    sid, n = r.json()["id"], r.json()["n_cases"]
+    assert alice.post(f"/studies/{sid}/cancel").json()["status"] == "cancelled"
+    with db.session_scope(api_stack.db_url) as s:  # as a server killed mid-study leaves it
+        s.get(Study, sid).status = "running"
+    busy = alice.post(f"/studies/{sid}/resume")
+    assert busy.status_code == 409 and "force" in busy.json()["detail"], busy.text
+    r = alice.post(f"/studies/{sid}/resume", params={"force": "true"})
+    assert r.status_code == 200 and r.json()["status"] in ("queued", "running", "done"), r.text
+    deadline = time.monotonic() + 60
+    while (info := alice.get(f"/studies/{sid}").json())["status"] != "done":
+        assert info["status"] in ("queued", "running") and time.monotonic() < deadline, info
+        time.sleep(0.2)
+    assert info["n_results"] == n

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import httpx
 import numpy as np
@@ -19,7 +19,7 @@ if TYPE_CHECKING:
 
 pytest_plugins = ["api_fixtures"]
 
-STUDY = {
+STUDY: dict[str, Any] = {
     "name": "browser-study",
     "models": ["simplified", "detailed"],
     "structure": {"T_eq": [0.5, 1.0], "w_s": [18, 300]},

@@ -17,7 +17,7 @@ from sqlalchemy import select
 
 from service.store import case_reads, db, export, result_grids, studies, study_reads
 from service.store.models import Case
-from service.store.results import insert_results, result_row
+from service.store.results import insert_results, result_values
 from service.study.schema import parse_definition
 
 PERIODS = [0.3, 0.6, 1.2, 2.4]
@@ -62,7 +62,7 @@ def planted(db_url: str) -> Iterator[Planted]:
         study = studies.create_study(s, owner, defn)
         cases = list(s.scalars(select(Case).where(Case.study_id == study.id).order_by(Case.idx)))
         rows = []
-        special = {}
+        special: dict[Any, int] = {}
         for c in cases:
             status, extra = "ok", {}
             key = (c.model, c.T_eq, c.w_s, c.wave, c.amplitude_gal, c.period_s)
@@ -76,7 +76,7 @@ def planted(db_url: str) -> Iterator[Planted]:
                 special["pending"] = c.id
                 continue  # left pending
             special[key] = c.id
-            rows.append(result_row(c.id, study.id, Fake(planted_value(c), status, **extra), 0.1))
+            rows.append(result_values(c.id, study.id, Fake(planted_value(c), status, **extra), 0.1))
         insert_results(s, study.id, rows)
         s.commit()
         yield db_url, owner, study.id, {c.id: c for c in cases}, special

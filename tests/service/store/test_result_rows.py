@@ -1,6 +1,6 @@
-"""The result row of a solver result (service.store.results.result_row): the summary's peaks as
-plain-typed columns, the rest of the summary as JSON, non-finite values as NULL, and the whole
-summary back from a stored row (full_summary)."""
+"""The result row of a solver result (service.store.results.result_values): the summary's peaks
+as plain-typed columns, the rest of the summary as JSON text, non-finite values as NULL, and the
+whole summary back from a stored row (full_summary)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,14 @@ import numpy as np
 import pytest
 
 import solver
-from service.store.results import full_summary, result_row
+from service.store.results import RESULT_COLUMNS, full_summary, result_values
+
+
+def result_row(*args: object) -> dict[str, object]:
+    """:func:`result_values` by column name, the JSON summary parsed."""
+    row = dict(zip(RESULT_COLUMNS, result_values(*args), strict=True))  # type: ignore[arg-type]
+    row["summary"] = json.loads(str(row["summary"]))
+    return row
 
 
 class _Summary:
@@ -40,7 +47,8 @@ def test_row_of_a_simplified_result_gives_its_summary_back(T_eq, amp, period):
     assert row["max_disp_m"] == res.max_disp_m and row["max_force_n"] == res.max_force_N
     assert row["status"] == res.status and row["wheel_unloaded"] is False
     assert full_summary(_Stored(row)) == res.summary()
-    json.dumps(row["summary"], allow_nan=False)  # JSON as stored
+    raw = result_values(7, 3, res, 0.25, 0.2, "v1")[RESULT_COLUMNS.index("summary")]
+    assert isinstance(raw, str) and json.loads(raw) == row["summary"]  # JSON text as stored
 
 
 def test_non_finite_values_become_null_and_stay_in_the_summary():
@@ -76,7 +84,7 @@ def test_columns_have_plain_types_and_counts_are_whole():
     assert row["summary"] == {"max_disp_m": None, "energy_x": 1.5}
     assert type(row["summary"]["energy_x"]) is float
     with pytest.raises(ValueError, match="not a whole number"):
-        result_row(1, 2, _Summary(n_steps=6000.5), 0.5, None, "v")
+        result_values(1, 2, _Summary(n_steps=6000.5), 0.5, None, "v")
 
 
 def test_unloaded_wheels_are_flagged():

@@ -8,11 +8,11 @@ import hashlib
 import numpy as np
 import pytest
 from sqlalchemy import func, inspect, select, update
-from sqlalchemy.exc import IntegrityError
+from sqlalchemy.exc import IntegrityError, StatementError
 
-from service.store import db, motions, queries, studies
+from service.store import case_reads, db, motions, studies
 from service.store.models import ApiToken, Case, ResultRow, Study
-from service.store.results import full_summary, insert_results, result_row
+from service.store.results import full_summary, insert_results, result_values
 from service.study.schema import parse_definition
 from worker import batch as wb
 from worker import dispatch
@@ -166,7 +166,7 @@ def test_batch_upsert_is_idempotent(db_url):
         again = wb.run_batch(sid, 0, db_url)
         assert again.skipped == "done" and again.n_computed == 0
         case_id = next(iter(first))
-        fake = result_row(case_id, sid, _FakeResult(123.0), 0.0)
+        fake = result_values(case_id, sid, _FakeResult(123.0), 0.0)
         assert insert_results(s, sid, [fake]) == 0
         s.commit()
         assert s.get(ResultRow, case_id).max_disp_m == first[case_id]
@@ -196,13 +196,13 @@ class _EveryColumnResult:
 
 
 def test_every_column_round_trips_through_the_store(db_url):
-    """The insert stores what the solver summary says: every column, NULL for the non-finite value, the
-    rest in the JSON summary; full_summary gives the summary back."""
+    """The insert stores what the solver summary says: every column, NULL for the non-finite
+    value, the rest in the JSON summary; full_summary gives the summary back."""
     with db.session_factory(db_url)() as s:
         study = studies.create_study(s, "u10", small())
         sid = study.id
         case_id = s.scalars(select(Case.id).where(Case.study_id == sid)).first()
-        row = result_row(case_id, sid, _EveryColumnResult(), 0.5, 0.25)
+        row = result_values(case_id, sid, _EveryColumnResult(), 0.5, 0.25)
         assert insert_results(s, sid, [row]) == 1
         s.commit()
     with db.session_factory(db_url)() as s:
@@ -224,7 +224,7 @@ def test_upsert_with_conflicts_stores_only_the_missing_rows(db_url):
         study = studies.create_study(s, "u5", small())
         sid = study.id
         ids = list(s.scalars(select(Case.id).where(Case.study_id == sid).order_by(Case.idx)))
-        row = lambda i, d: result_row(i, sid, _FakeResult(d), 0.0)  # noqa: E731
+        row = lambda i, d: result_values(i, sid, _FakeResult(d), 0.0)  # noqa: E731
         assert insert_results(s, sid, [row(i, 1.0) for i in ids[:2]]) == 2
         s.commit()
         assert insert_results(s, sid, [row(i, 2.0) for i in ids[1:4]]) == 2  # 1 conflict
@@ -303,9 +303,26 @@ def test_a_result_without_its_case_is_refused(db_url):
     with db.session_factory(db_url)() as s:
         study = studies.create_study(s, "u8", small())
         with pytest.raises(IntegrityError):
-            insert_results(s, study.id, [result_row(2_000_000_000, study.id, _FakeResult(1.0), 0.0)])
+            insert_results(
+                s, study.id, [result_values(2_000_000_000, study.id, _FakeResult(1.0), 0.0)]
+            )
         s.rollback()
         assert s.scalar(select(func.count()).where(ResultRow.study_id == study.id)) == 0
+
+
+def test_a_value_that_does_not_fit_its_column_is_a_statement_error(pg_url):
+    """PostgreSQL's binary COPY sends the values as the column types: a float where an int4
+    goes is SQLAlchemy's StatementError naming it, not the driver's TypeError."""
+    from service.store.results import RESULT_COLUMNS
+
+    with db.session_factory(pg_url)() as s:
+        study = studies.create_study(s, "u8b", small())
+        case_id = s.scalars(select(Case.id).where(Case.study_id == study.id)).first()
+        row = list(result_values(case_id, study.id, _FakeResult(1.0), 0.0))
+        row[RESULT_COLUMNS.index("n_steps")] = 6000.5
+        with pytest.raises(StatementError, match="does not fit its column"):
+            insert_results(s, study.id, [tuple(row)])
+        s.rollback()
 
 
 def test_rerun_of_partial_batch_fills_only_missing(db_url):
@@ -315,7 +332,7 @@ def test_rerun_of_partial_batch_fills_only_missing(db_url):
         ids = list(s.scalars(select(Case.id).where(Case.study_id == sid).order_by(Case.idx)))
         s.execute(select(Case))
         # pretend a worker stored two results, then died
-        insert_results(s, sid, [result_row(i, sid, _FakeResult(1.0), 0.0) for i in ids[:2]])
+        insert_results(s, sid, [result_values(i, sid, _FakeResult(1.0), 0.0) for i in ids[:2]])
         s.commit()
     rep = wb.run_batch(sid, 0, db_url)
     assert rep.n_computed == len(ids) - 2
@@ -368,7 +385,7 @@ def test_motion_blob_round_trip_and_tokens(db_url):
         m = motions.load_motion(s, "u6", mid)
         np.testing.assert_array_equal(m.acc, acc * 0.01)  # gal -> m/s^2
         assert m.dt == 0.01
-        with pytest.raises(queries.NotFound):
+        with pytest.raises(studies.NotFound):
             motions.get_motion(s, "u7", mid)
         f4 = motions.store_motion(s, "u6", "f4", acc, 0.01, dtype="<f4")
         assert len(f4.samples) == 4 * acc.size
@@ -392,8 +409,8 @@ def test_records_must_exist_and_belong_to_the_owner(db_url):
         sid = study.id
     wb.run_batch(sid, 0, db_url)
     with db.session_factory(db_url)() as s:
-        cases, total = queries.list_cases(s, "u8", sid)
-        assert total == 4 and all(c.result and c.result["status"] == "ok" for c in cases)
+        cases, total = case_reads.list_cases(s, "u8", sid)
+        assert total == 4 and all(c.status == "ok" for c in cases)
         assert {c.wave for c in cases} == {f"record:{row.id}"}
 
 
@@ -404,7 +421,9 @@ def _stored_case(url: str, owner: str) -> tuple[int, int, list[int]]:
         study = studies.create_study(s, owner, small())
         sid = study.id
         ids = list(s.scalars(select(Case.id).where(Case.study_id == sid).order_by(Case.id)))
-        assert insert_results(s, sid, [result_row(i, sid, _FakeResult(1.0), 0.0) for i in ids[:2]])
+        assert insert_results(
+            s, sid, [result_values(i, sid, _FakeResult(1.0), 0.0) for i in ids[:2]]
+        )
         s.commit()
     return sid, ids[0], ids[2:]
 
@@ -418,7 +437,9 @@ def test_results_reference_their_case_by_a_foreign_key(db_url):
     sid, stored, _ = _stored_case(db_url, "fk1")
     engine = db.get_engine(db_url)
     fks = inspect(engine).get_foreign_keys("results")
-    assert [(f["constrained_columns"], f["referred_table"]) for f in fks] == [(["case_id"], "cases")]
+    assert [(f["constrained_columns"], f["referred_table"]) for f in fks] == [
+        (["case_id"], "cases")
+    ]
     for sql in (
         "UPDATE results SET case_id = 2000000000 WHERE case_id = :c",
         "UPDATE cases SET id = 2000000000 WHERE id = :c",
@@ -465,7 +486,9 @@ def test_postgresql_deleting_a_study_waits_for_a_batch_storing_its_results(pg_ur
         done.set()
 
     with factory() as s:
-        assert insert_results(s, sid, [result_row(i, sid, _FakeResult(1.0), 0.0) for i in missing])
+        assert insert_results(
+            s, sid, [result_values(i, sid, _FakeResult(1.0), 0.0) for i in missing]
+        )
         deleter = threading.Thread(target=delete_study, args=(sid,))
         deleter.start()
         assert not done.wait(0.5)  # waits for the storing transaction
@@ -487,7 +510,7 @@ def test_postgresql_deleting_a_study_waits_for_a_batch_storing_its_results(pg_ur
         def store() -> None:
             with factory() as s2:
                 try:
-                    rows = [result_row(i, sid2, _FakeResult(1.0), 0.0) for i in missing]
+                    rows = [result_values(i, sid2, _FakeResult(1.0), 0.0) for i in missing]
                     insert_results(s2, sid2, rows)
                     s2.commit()
                 except IntegrityError as exc:
