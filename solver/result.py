@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field, fields
-from functools import cache
 
 import numpy as np
 
@@ -12,11 +11,16 @@ _BUILTIN_SCALARS = (float, int, str, bool)
 _SCALARS = (bool, int, float, str, np.floating, np.integer)
 
 
-@cache
+_FIELD_NAMES: dict[type, tuple[str, ...]] = {}
+
+
 def _field_names(cls: type) -> tuple[str, ...]:
     """The dataclass fields of a result class (looked up once per class: a store calls
     :meth:`Result.summary` for every case it keeps)."""
-    return tuple(f.name for f in fields(cls))
+    names = _FIELD_NAMES.get(cls)
+    if names is None:
+        names = _FIELD_NAMES[cls] = tuple(f.name for f in fields(cls))
+    return names
 
 
 @dataclass

@@ -19,12 +19,13 @@ driver-level paths a tenth of that (docs/pipeline.md).
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from datetime import datetime
 from functools import cache
 from typing import Any, cast
 
 import numpy as np
-from sqlalchemy import Connection, Table, update
+from sqlalchemy import Connection, Dialect, Table, update
 from sqlalchemy.orm import Session
 
 from service.settings import railquake_version
@@ -137,7 +138,8 @@ def insert_results(session: Session, study_id: int, rows: list[tuple[Any, ...]])
 
 def _executemany_insert(conn: Connection, rows: list[tuple[Any, ...]]) -> int:
     """SQLite: the driver's executemany, the timestamp as SQLAlchemy's DateTime stores it."""
-    to_db = _TABLE.c.created_at.type.dialect_impl(conn.dialect).bind_processor(conn.dialect)
+    impl = _TABLE.c.created_at.type.dialect_impl(conn.dialect)
+    to_db: Callable[[Any], Any] | None = impl.bind_processor(conn.dialect)
     stamps: dict[Any, Any] = {}
     params = []
     for r in rows:
@@ -157,13 +159,12 @@ _STAGE = "railquake_results_stage"
 
 
 @cache
-def _copy_types() -> tuple[str, ...]:
+def _copy_types(dialect: Dialect) -> tuple[str, ...]:
     """The types psycopg sends :data:`RESULT_COLUMNS` as in the binary ``COPY``: the PostgreSQL
     column types of the model, but ``text`` for the JSON summary, which is JSON text already."""
-    from sqlalchemy.dialects import postgresql
-
-    pg = postgresql.dialect()
-    names = (_TABLE.c[c].type.compile(dialect=pg).split("(")[0].lower() for c in RESULT_COLUMNS)
+    names = (
+        _TABLE.c[c].type.compile(dialect=dialect).split("(")[0].lower() for c in RESULT_COLUMNS
+    )
     return tuple("text" if n == "json" else n for n in names)
 
 
@@ -184,7 +185,7 @@ def _copy_insert(conn: Connection, rows: list[tuple[Any, ...]]) -> int:
                 "(LIKE results INCLUDING DEFAULTS) ON COMMIT DELETE ROWS"
             )
             with cur.copy(f"COPY {_STAGE} ({cols}) FROM STDIN (FORMAT BINARY)") as copy:
-                copy.set_types(_copy_types())
+                copy.set_types(_copy_types(conn.dialect))
                 for r in rows:
                     copy.write_row(r)
             cur.execute(
