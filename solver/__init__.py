@@ -12,13 +12,16 @@ from solver.result import Result
 from solver.simplified import run_simplified
 from solver.static_analysis import cyclic, pushover
 from solver.structure import Structure
+from solver.train_action import TrainAction, alpha_star
 from solver.vehicle import Vehicle
 
 __all__ = [
     "Motion",
     "Result",
     "Structure",
+    "TrainAction",
     "Vehicle",
+    "alpha_star",
     "cyclic",
     "design_suite",
     "metrics",

@@ -151,15 +151,41 @@ def check_dt(dt: float) -> float:
     return dt
 
 
+def check_train_mass_fraction(alpha: float) -> float:
+    """Validate a participating train-mass fraction (dimensionless): a finite number >= 0."""
+    a = float(alpha)
+    if not (math.isfinite(a) and a >= 0):
+        raise ValueError(
+            f"train_mass_fraction: {alpha!r}; the participating train-mass fraction must be a"
+            " finite number >= 0 (1 = the whole train, 0 = the bare structure)"
+        )
+    return a
+
+
+def participating_mass(structure: Structure, alpha: float) -> float:
+    """The simplified model's mass M_s + alpha M_t, kg (``alpha`` dimensionless, >= 0)."""
+    return structure.M_s + alpha * structure.M_t
+
+
 def run_simplified(
-    structure: Structure, motion: Motion, dt: float | None = None, record: bool = False
+    structure: Structure,
+    motion: Motion,
+    dt: float | None = None,
+    record: bool = False,
+    train_mass_fraction: float = 1.0,
 ) -> Result:
-    """Peak response of the simplified model (mass M_s + M_t) to ``motion``.
+    """Peak response of the simplified model (mass M_s + alpha M_t) to ``motion``.
 
     ``dt`` (s) defaults to :func:`default_dt`; the motion is linearly interpolated onto it.
-    Returns a :class:`~solver.result.Result` (m, m/s^2, N, J); with ``record=True`` its
-    ``history`` holds t, disp, vel, acc_abs and force.
+    ``train_mass_fraction`` (alpha, dimensionless, finite, >= 0; default 1: the whole train,
+    docs/architecture.md §4.2) is the share of the train's mass M_t that moves with the
+    structure. Only the mass changes: the skeleton (K1, P_y, P_m, hysteresis parameters) and
+    the dashpot c stay as defined from T_eq with 100 % train (:class:`Structure`), so for
+    alpha != 1 the model's own period is no longer T_eq. Returns a
+    :class:`~solver.result.Result` (m, m/s^2, N, J); with ``record=True`` its ``history``
+    holds t, disp, vel, acc_abs and force.
     """
+    alpha = check_train_mass_fraction(train_mass_fraction)
     dt = default_dt(structure, motion) if dt is None else check_dt(dt)
     ag = motion.resampled(dt)
     n = ag.size
@@ -167,7 +193,7 @@ def run_simplified(
     out = sdof_kernel(
         ag,
         dt,
-        structure.M,
+        participating_mass(structure, alpha),
         structure.c,
         structure.hysteresis_params(),
         TOL,

@@ -28,7 +28,7 @@ from service.store.db import session_factory
 from service.store.models import Case, MotionRow, ResultRow, Study, utcnow
 from service.store.motions import motion_from_row
 from service.store.results import insert_results, result_values
-from service.study.compute import compute_case
+from service.study.compute import compute_case, train_action_for
 from service.study.expansion import CaseCoords
 from service.study.schema import StudyDefinition
 from solver import Motion
@@ -220,6 +220,7 @@ def _compute(
         t0, c0 = wall(), cpu()
         try:
             res = compute_case(defn, c, record)
+            action = train_action_for(defn, c, res, record)
         except Exception as exc:
             msg = f"case {case_id} {tuple(c)}: {type(exc).__name__}: {exc}"
             studies.fail_study(factory, study_id, msg)
@@ -227,6 +228,6 @@ def _compute(
         dt_case, cpu_case = wall() - t0, cpu() - c0
         report.solver_s += dt_case
         report.solver_cpu_s += cpu_case
-        rows.append(result_values(case_id, study_id, res, dt_case, cpu_case, version, now))
+        rows.append(result_values(case_id, study_id, res, dt_case, cpu_case, version, now, action))
     report.n_computed = len(rows)
     return rows

@@ -82,7 +82,13 @@ def create_app(
     ``settings`` defaults to :class:`ApiSettings` read from the environment; ``engine`` (a
     SQLAlchemy engine) defaults to one opened on ``settings.resolved_database_url``.
     """
-    from service.api import routes_health, routes_motions, routes_studies, routes_vehicle
+    from service.api import (
+        routes_health,
+        routes_motions,
+        routes_studies,
+        routes_train_model,
+        routes_vehicle,
+    )
 
     if settings is None:
         settings = ApiSettings()
@@ -118,6 +124,7 @@ def create_app(
     app.include_router(routes_studies.router)
     app.include_router(routes_motions.router)
     app.include_router(routes_vehicle.router)
+    app.include_router(routes_train_model.router)
 
     plotly_js = plotly_js_path()
 

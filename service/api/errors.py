@@ -9,6 +9,7 @@ exception                                     status  ``detail``
 ``service.store.studies.NotFound``            404     message (another owner's id answers
                                                       exactly like a missing one)
 ``worker.dispatch.StudyBusy``                 409     message
+``service.store.train_model.NoTrainModel``    409     message (one model only, or no α* stored)
 ``service.study.expansion.StudyTooLarge``     413     message
 ``service.study.compute.NotRunnable``         422     ``[{loc: ["body", *field], msg, type}]``
 ``service.study.schema.DefinitionError``      422     ``[{loc, msg, type}]`` per field; a study
@@ -26,6 +27,7 @@ from fastapi import FastAPI, HTTPException, Request, status
 from fastapi.responses import JSONResponse
 
 from service.store.studies import NotFound
+from service.store.train_model import NoTrainModel
 from service.study.compute import NotRunnable
 from service.study.expansion import StudyTooLarge
 from service.study.schema import DefinitionError, StudyFileError
@@ -77,6 +79,7 @@ def _handler(code: int, detail: Callable[[Any], Any] = str) -> Handler:
 HANDLERS: dict[type[Exception], Handler] = {
     NotFound: _handler(status.HTTP_404_NOT_FOUND),
     StudyBusy: _handler(status.HTTP_409_CONFLICT),
+    NoTrainModel: _handler(status.HTTP_409_CONFLICT),
     StudyTooLarge: _handler(status.HTTP_413_CONTENT_TOO_LARGE),
     NotRunnable: _handler(status.HTTP_422_UNPROCESSABLE_CONTENT, _not_runnable_detail),
     DefinitionError: _handler(status.HTTP_422_UNPROCESSABLE_CONTENT, _definition_detail),

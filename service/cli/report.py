@@ -7,6 +7,17 @@
   heatmap, one panel per amplitude, values written in the cells.
 - ``ratios_<level>.png`` (Fig. 8): peak simplified / peak detailed against w_s (kN/m), one line
   per T_eq, one panel per ground class (design motions) or per record.
+
+With α* stored (a study with both models; service.store.train_model):
+
+- ``alpha_star_map.png``: the median participating train-mass fraction α* (× M_t) of each
+  T_eq × w_s cell as a heatmap, one panel per level (L1, L2-I, L2-II, sine amplitudes, records),
+  values written in the cells (``+n`` = n cases of the cell without a root in range, counted
+  apart);
+- ``alpha_error_<level>.png``: the error of the simplified model, simplified / detailed − 1,
+  against the participating fraction α, one panel per structure class (light, medium, heavy
+  w_s bands): the median with its p10–p90 band, α = 0.3 (the standard's cap) and α = 1 (its
+  rigid train) marked, and the recommended design α of the class.
 """
 
 from __future__ import annotations
@@ -26,6 +37,7 @@ from service.store.result_grids import (
     spectra,
 )
 from service.store.study_reads import study_status
+from service.store.train_model import NoTrainModel, TrainModel, train_model
 
 
 def _plt() -> Any:
@@ -160,6 +172,103 @@ def _ratio_figures(session: Session, owner: str, study_id: int, out: Path) -> li
     return files
 
 
+def _alpha_map_figure(tm: TrainModel, out: Path) -> list[Path]:
+    """alpha_star_map.png: the median α* of each T_eq × w_s cell, one panel per level."""
+    import numpy as np
+
+    plt = _plt()
+    maps = tm.maps
+    cols = min(3, len(maps))
+    rows = (len(maps) + cols - 1) // cols
+    fig, axes = plt.subplots(rows, cols, figsize=(4.4 * cols, 3.6 * rows + 0.6), squeeze=False)
+    values = [v for m in maps for row in m.alpha_median for v in row if v is not None]
+    vmax = max([1.0, *values])
+    im = None
+    for ax, m in zip(axes.flat, maps, strict=False):
+        a = np.array([[np.nan if v is None else v for v in row] for row in m.alpha_median])
+        im = ax.imshow(a, vmin=0.0, vmax=vmax, cmap="viridis", origin="lower", aspect="auto")
+        ax.set_xticks(range(len(m.w_s)), [f"{w:g}" for w in m.w_s], fontsize=7)
+        ax.set_yticks(range(len(m.T_eq)), [f"{t:g}" for t in m.T_eq], fontsize=7)
+        ax.set_xlabel("w_s (kN/m)", fontsize=8)
+        ax.set_ylabel("T_eq (s)", fontsize=8)
+        ax.set_title(m.level, fontsize=9)
+        ax.set_facecolor("0.85")  # cells without α* (no root, or no case)
+        for i in range(a.shape[0]):
+            for j in range(a.shape[1]):
+                txt = "–" if np.isnan(a[i, j]) else f"{a[i, j]:.2f}"
+                if m.n_no_root[i][j]:
+                    txt += f" +{m.n_no_root[i][j]}"
+                dark = not np.isnan(a[i, j]) and a[i, j] < 0.6 * vmax
+                ax.text(j, i, txt, ha="center", va="center", fontsize=7, color="w" if dark else "k")
+    for ax in list(axes.flat)[len(maps) :]:
+        ax.set_visible(False)
+    if im is not None:
+        fig.colorbar(im, ax=axes.ravel().tolist(), shrink=0.8, label="median α* (× M_t)")
+    fig.suptitle(
+        "Participating train-mass fraction α* (median per cell; +n: cases with no root in "
+        f"[0, {tm.alpha_max:g}]; grey: no α*)",
+        fontsize=10,
+    )
+    return [_save(fig, out / "alpha_star_map.png")]
+
+
+def _slug(level: str) -> str:
+    """A file-name part of a level: ``"sine 200 gal"`` -> ``"sine_200gal"``."""
+    return level.replace(" gal", "gal").replace(" ", "_")
+
+
+def _alpha_error_figures(tm: TrainModel, out: Path) -> list[Path]:
+    """alpha_error_<level>.png: error against α per structure class (median, p10–p90)."""
+    plt = _plt()
+    design = {(g.level, g.group): g.recommended for g in tm.groups if g.by == "w_s"}
+    files = []
+    for level in tm.levels:
+        curves = [c for c in tm.curves if c.level == level]
+        if not curves:
+            continue
+        fig, axes = plt.subplots(
+            1, len(curves), figsize=(4.2 * len(curves), 3.6), squeeze=False, sharey=True
+        )
+        for ax, c in zip(axes[0], curves, strict=True):
+            pts = [
+                (a, m, lo, hi)
+                for a, m, lo, hi in zip(c.alpha, c.error_median, c.error_p10, c.error_p90,
+                                        strict=True)
+                if m is not None and lo is not None and hi is not None
+            ]  # fmt: skip
+            if pts:
+                a, m, lo, hi = (list(v) for v in zip(*pts, strict=True))
+                ax.fill_between(a, lo, hi, color="tab:blue", alpha=0.25, label="p10–p90")
+                ax.plot(a, m, "o-", color="tab:blue", ms=3, lw=1.2, label="median")
+            ax.axhline(0.0, color="k", lw=0.6)
+            ax.axvline(0.3, color="tab:orange", ls="--", lw=1, label="α = 0.3 (standard's cap)")
+            ax.axvline(1.0, color="tab:red", ls="--", lw=1, label="α = 1 (rigid train)")
+            rec = design.get((level, c.structure_class))
+            if rec is not None and rec.alpha is not None:
+                share = f"{100 * rec.conservative_share:g} %"
+                ax.axvline(rec.alpha, color="tab:green", ls=":", lw=1.5,
+                           label=f"design α = {rec.alpha:.2f} ({share})")  # fmt: skip
+            ax.set_title(f"{c.structure_class} ({c.n_cases} cases)", fontsize=9)
+            ax.set_xlabel("participating train mass α (× M_t)", fontsize=8)
+            ax.tick_params(labelsize=7)
+            ax.grid(True, lw=0.3, alpha=0.5)
+            ax.legend(fontsize=6)
+        axes[0][0].set_ylabel("simplified / detailed − 1", fontsize=8)
+        fig.suptitle(f"Error of the rigid-mass train model against α, {level}", fontsize=10)
+        fig.tight_layout()
+        files.append(_save(fig, out / f"alpha_error_{_slug(level)}.png"))
+    return files
+
+
+def _train_figures(session: Session, owner: str, study_id: int, out: Path) -> list[Path]:
+    """The train action model's figures, when the study has α* (else none)."""
+    try:
+        tm = train_model(session, owner, study_id)
+    except NoTrainModel:
+        return []
+    return _alpha_map_figure(tm, out) + _alpha_error_figures(tm, out)
+
+
 def make_report(session: Session, owner: str, study_id: int, out_dir: str | Path) -> list[Path]:
     """Write the study's figures (see the module docstring) into ``out_dir``; return the files."""
     study_status(session, owner, study_id, with_outcomes=False)  # NotFound: not the owner's
@@ -168,4 +277,5 @@ def make_report(session: Session, owner: str, study_id: int, out_dir: str | Path
     files = _spectra_figures(session, owner, study_id, out)
     files += _correlation_figure(session, owner, study_id, out)
     files += _ratio_figures(session, owner, study_id, out)
+    files += _train_figures(session, owner, study_id, out)
     return files

@@ -207,12 +207,26 @@ def study_show(
     T_eq: float | None = typer.Option(None, "--T-eq", help="spectra: only this T_eq (s)"),
     w_s: float | None = typer.Option(None, "--w-s", help="spectra: only this w_s (kN/m)"),
     amplitude: float | None = typer.Option(None, help="only this sine amplitude (gal)"),
+    train_model: bool = typer.Option(
+        False,
+        "--train-model",
+        help="the train action model: α* (participating train mass) by level and structure "
+        "class, the recommended design α, the α* maps (needs both models)",
+    ),
+    share: float | None = typer.Option(
+        None,
+        min=0.001,
+        max=1.0,
+        help="--train-model: the share of cases the design α must be conservative for "
+        "(default: the study's train_action.conservative_share, 0.9)",
+    ),
 ) -> None:
-    """Tables of a study: response spectra (default), correlation grids, ratio grids."""
+    """Tables of a study: response spectra (default), correlation grids, ratio grids, the train
+    action model."""
     with _session() as s:
         tables.show(
             s, _owner(), study_id, correlation=correlation, ratios=ratios, model=model,
-            T_eq=T_eq, w_s=w_s, amplitude=amplitude,
+            T_eq=T_eq, w_s=w_s, amplitude=amplitude, train=train_model, share=share,
         )  # fmt: skip
 
 
@@ -222,7 +236,8 @@ def study_export(
     study_id: int = typer.Argument(..., help="study id"),
     csv: Path = typer.Option(..., "--csv", help="directory for the CSV files"),
 ) -> None:
-    """Export a study as CSV: cases, spectra, correlation and ratios."""
+    """Export a study as CSV: cases, spectra, correlation, ratios and, when the study has α*,
+    the train action model per case (train_model.csv)."""
     with _session() as s:
         files = export.export_csv(s, _owner(), study_id, csv)
     for f in files:
@@ -235,7 +250,8 @@ def study_report(
     study_id: int = typer.Argument(..., help="study id"),
     out: Path = typer.Option(..., "--out", help="directory for the PNG figures"),
 ) -> None:
-    """PNG figures of a study (paper Figs. 6 and 8)."""
+    """PNG figures of a study (paper Figs. 6 and 8; with α*, the train action model's α* maps
+    and error-against-α curves)."""
     from service.cli.report import make_report  # matplotlib: imported when asked for
 
     with _session() as s:

@@ -1,6 +1,8 @@
-"""Terminal tables (rich) of a study for the CLI and the demo: status, spectra, correlation, ratios.
+"""Terminal tables (rich) of a study for the CLI and the demo: status, spectra, correlation, ratios
+and the train action model (α*, the recommended design α, the α* maps).
 
-Displacements in mm, periods and T_eq in s, w_s in kN/m, amplitudes in gal.
+Displacements in mm, periods and T_eq in s, w_s in kN/m, amplitudes in gal; α and α* as fractions
+of the train's mass (× M_t), simplified / detailed ratios dimensionless, over-estimates in %.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from service.store.result_grids import (
     spectra,
 )
 from service.store.study_reads import StudyInfo, StudySummary, study_status
+from service.store.train_model import AlphaMap, GroupSummary, TrainModel, train_model
 
 MAX_SPECTRA_COLUMNS = 12
 
@@ -150,6 +153,88 @@ def print_ratios(grids: list[RatioGrid], console: Console | None = None) -> None
         c.print(_grid_table(title, g.T_eq, g.w_s, cell))
 
 
+def _pct(v: float | None) -> str:
+    """A fraction as a percentage (``0.093`` -> ``"9.3"``)."""
+    return "–" if v is None else f"{100 * v:.1f}"
+
+
+def _group_label(g: GroupSummary) -> str:
+    return g.group if g.by != "all" else "all structures"
+
+
+def print_train_groups(tm: TrainModel, console: Console | None = None) -> None:
+    """The α* of each level and structure class: counts by status, median and p10–p90, and the
+    standard's ratios (medians of simplified / detailed at α = 1, 0.3, 0)."""
+    c = console or _console
+    t = Table(
+        title="Participating train mass α* (× M_t, the train's mass) by level and structure "
+        "class\nno-root cases are counted, not in the median; S/D = simplified / detailed peak"
+    )
+    heads = ("level", "class", "cases", "1 root", "≥2 roots", "no root", "no α*",
+             "α* median (× M_t)", "α* p10–p90 (× M_t)",
+             "S/D α=1", "S/D α=0.3", "S/D α=0")  # fmt: skip
+    for i, h in enumerate(heads):
+        t.add_column(h, justify="left" if i < 2 else "right")
+    for g in tm.groups:
+        band = "–" if g.alpha_p10 is None else f"{g.alpha_p10:.2f}–{_fmt(g.alpha_p90, '.2f')}"
+        t.add_row(
+            g.level, _group_label(g), str(g.n_cases), str(g.n_one_root), str(g.n_several_roots),
+            str(g.n_no_root), str(g.n_no_alpha), _fmt(g.alpha_median, ".2f"), band,
+            _fmt(g.ratio_alpha_1_median, ".3f"), _fmt(g.ratio_alpha_0_3_median, ".3f"),
+            _fmt(g.ratio_alpha_0_median, ".3f"),
+        )  # fmt: skip
+    c.print(t)
+
+
+def print_train_recommendation(tm: TrainModel, console: Console | None = None) -> None:
+    """The recommended design α of each level and structure class and what it costs."""
+    c = console or _console
+    t = Table(
+        title=f"Recommended design α: the smallest α (× M_t) in [0, {tm.alpha_max:g}] that is "
+        f"conservative (simplified ≥ detailed) for ≥ {100 * tm.conservative_share:g} % of the cases"
+    )
+    heads = ("level", "class", "design α (× M_t)", "conservative (%)", "cases",
+             "over-estimate median (%)", "over-estimate p90 (%)", "note")  # fmt: skip
+    for i, h in enumerate(heads):
+        t.add_column(h, justify="left" if i < 2 or i == 7 else "right")
+    for g in tm.groups:
+        r = g.recommended
+        t.add_row(
+            g.level, _group_label(g), _fmt(r.alpha, ".3f"), _pct(r.share_at_alpha),
+            str(r.n_cases), _pct(r.overestimate_median), _pct(r.overestimate_p90), r.reason or "",
+        )  # fmt: skip
+    c.print(t)
+
+
+def print_alpha_maps(maps: list[AlphaMap], console: Console | None = None) -> None:
+    """One table per level: the median α* (× M_t) of each T_eq × w_s cell."""
+    c = console or _console
+    for m in maps:
+
+        def cell(i: int, j: int, m: AlphaMap = m) -> str:
+            text = _fmt(m.alpha_median[i][j], ".2f")
+            if m.n_no_root[i][j]:
+                text += f" ({m.n_no_root[i][j]} no root)"
+            return text
+
+        title = f"Median α* (× M_t), {m.level}: T_eq (s) rows × w_s (kN/m) columns"
+        c.print(_grid_table(title, m.T_eq, m.w_s, cell))
+
+
+def print_train_model(tm: TrainModel, console: Console | None = None) -> None:
+    """Print the train action model of a study: its groups, recommendations and α* maps."""
+    c = console or _console
+    grid = ", ".join(f"{a:g}" for a in tm.alpha_grid)
+    c.print(
+        f"[bold]Train action model[/] of study {tm.study_id}: {tm.n_with_alpha} of "
+        f"{tm.n_detailed} detailed cases with α*, searched in [0, {tm.alpha_max:g}] × M_t "
+        f"(ratio curves on α = {grid})"
+    )
+    print_train_groups(tm, c)
+    print_train_recommendation(tm, c)
+    print_alpha_maps(tm.maps, c)
+
+
 def show(
     session: Session,
     owner: str,
@@ -161,13 +246,19 @@ def show(
     w_s: float | None = None,
     amplitude: float | None = None,
     console: Console | None = None,
+    train: bool = False,
+    share: float | None = None,
 ) -> None:
-    """Print a study's status, then its correlation and/or ratio grids, or else its spectra."""
+    """Print a study's status, then its correlation and/or ratio grids and/or its train action
+    model (``share``: the conservative share of the recommended α), or else its spectra."""
     c = console or _console
+    tm = train_model(session, owner, study_id, share=share) if train else None  # errors first
     print_status(study_status(session, owner, study_id), c)
     if correlation:
         print_correlation(correlation_grid(session, owner, study_id, amplitude), c)
     if ratios:
         print_ratios(ratio_grid(session, owner, study_id), c)
-    if not (correlation or ratios):
+    if tm is not None:
+        print_train_model(tm, c)
+    if not (correlation or ratios or train):
         print_spectra(spectra(session, owner, study_id, model, T_eq, w_s, amplitude), c)

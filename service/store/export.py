@@ -1,5 +1,7 @@
 """CSV export of a study: one row per case (``cases.csv``) and the result grids (``spectra.csv``,
-``correlation.csv``, ``ratios.csv``), the unit in every column name (mm, kN, kN/m, gal, s, m/s2).
+``correlation.csv``, ``ratios.csv``), the unit in every column name (mm, kN, kN/m, gal, s, m/s2);
+with α* stored, one row per detailed case of the train action model (``train_model.csv``: α and
+α* as fractions of the train's mass, ratios simplified / detailed, ``alpha_roots`` joined by ``;``).
 
 A missing value (a pending case, an undefined coefficient) is an empty cell. Another owner's
 study raises :class:`NotFound`.
@@ -25,8 +27,9 @@ from service.store.result_grids import (
     spectra,
 )
 from service.store.studies import NotFound, get_owned_study
+from service.store.train_model import NoTrainModel, TrainCase, train_cases
 
-__all__ = ["CSV_COLUMNS", "NotFound", "export_csv", "write_cases_csv"]
+__all__ = ["CSV_COLUMNS", "TRAIN_COLUMNS", "NotFound", "export_csv", "write_cases_csv"]
 
 #: the columns of cases.csv
 CSV_COLUMNS = (
@@ -78,6 +81,28 @@ RATIO_COLUMNS = (
     "detailed_mm",
     "simplified_status",
     "detailed_status",
+)
+
+#: the columns of train_model.csv
+TRAIN_COLUMNS = (
+    "case_id",
+    "level",
+    "structure_class",
+    "T_eq_s",
+    "w_s_kN_m",
+    "wave",
+    "amplitude_gal",
+    "period_s",
+    "detailed_status",
+    "alpha_status",
+    "alpha_star",
+    "alpha_roots",
+    "alpha_residual",
+    "alpha_nearest",
+    "ratio_alpha_1",
+    "ratio_alpha_0_3",
+    "ratio_alpha_0",
+    "alpha_runs",
 )
 
 
@@ -168,9 +193,21 @@ def _ratio_rows(rg: list[RatioGrid]) -> Iterable[list[Any]]:
                 ]
 
 
+def _train_rows(cases: list[TrainCase]) -> Iterable[list[Any]]:
+    """The rows of train_model.csv: one per detailed case."""
+    for c in cases:
+        yield [
+            c.case_id, c.level, c.structure_class, c.T_eq, c.w_s, c.wave, c.amplitude_gal,
+            c.period_s, c.detailed_status, c.alpha_status, c.alpha_star,
+            ";".join(f"{a:.6g}" for a in c.alpha_roots), c.alpha_residual, c.alpha_nearest,
+            c.ratio_alpha_1, c.ratio_alpha_0_3, c.ratio_alpha_0, c.alpha_runs,
+        ]  # fmt: skip
+
+
 def export_csv(session: Session, owner: str, study_id: int, out_dir: str | Path) -> list[Path]:
-    """Write cases.csv, spectra.csv, correlation.csv and ratios.csv into ``out_dir``; return the
-    files written (spectra/correlation/ratios only when the study has them)."""
+    """Write cases.csv, spectra.csv, correlation.csv, ratios.csv and train_model.csv into
+    ``out_dir``; return the files written (spectra/correlation/ratios/train_model only when the
+    study has them)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     p = out / "cases.csv"
@@ -189,4 +226,11 @@ def export_csv(session: Session, owner: str, study_id: int, out_dir: str | Path)
     if rg:
         files.append(out / "ratios.csv")
         _write_csv(files[-1], RATIO_COLUMNS, _ratio_rows(rg))
+    try:
+        tc = train_cases(session, owner, study_id)
+    except NoTrainModel:  # one model, or no α* stored: no train action model to export
+        tc = []
+    if tc:
+        files.append(out / "train_model.csv")
+        _write_csv(files[-1], TRAIN_COLUMNS, _train_rows(tc))
     return files

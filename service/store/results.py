@@ -60,6 +60,8 @@ def _plain(v: Any) -> Any:
         return v
     if isinstance(v, np.generic):
         return _plain(v.item())
+    if c is list or c is tuple:
+        return [_plain(x) for x in v]
     return v
 
 
@@ -94,12 +96,17 @@ def result_values(
     compute_cpu_s: float | None = None,
     version: str | None = None,
     now: datetime | None = None,
+    extra: dict[str, Any] | None = None,
 ) -> tuple[Any, ...]:
-    """The ``results`` row of a solver result (``result.summary()`` gives its values), in
+    """The ``results`` row of a solver result (``result.summary()`` gives its values, and
+    ``extra`` more entries for the JSON summary, e.g. a detailed case's train action), in
     :data:`RESULT_COLUMNS` order: plain float and int, non-finite floats as None (NULL, and the
     key kept in the JSON summary), the JSON summary as text. Times in s; ``version`` defaults to
     this railquake's, ``now`` to the current time."""
-    summary = {k: _plain(v) for k, v in result.summary().items()}
+    raw = result.summary()
+    if extra:
+        raw = {**raw, **extra}
+    summary = {k: _plain(v) for k, v in raw.items()}
     get = summary.get
     cols: list[Any] = [str(get("status", "ok"))]
     for k in _NUMERIC_COLUMNS:

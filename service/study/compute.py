@@ -8,8 +8,10 @@ structures, and the expansion order is model, motion, T_eq, w_s).
 from __future__ import annotations
 
 import dataclasses
+import time
 from collections.abc import Callable
 from functools import lru_cache
+from typing import Any
 
 import solver
 from service.study.expansion import CaseCoords
@@ -104,6 +106,35 @@ def build_motion(
             raise ValueError(f"case: {c.wave} needs the stored motions")
         return records(int(c.wave.removeprefix("record:")))
     raise ValueError(f"case: unknown wave {c.wave!r}")
+
+
+#: detailed runs that went to the end of the motion: their peak can be matched
+USABLE = ("ok", "wheel_unloaded")
+
+
+def train_action_for(
+    defn: StudyDefinition,
+    c: CaseCoords,
+    detailed: solver.Result,
+    records: Callable[[int], solver.Motion] | None = None,
+) -> dict[str, Any] | None:
+    """The train action entries of detailed case ``c`` (``solver.TrainAction.summary()``, the
+    keys ``alpha_*`` and ``ratio_alpha_*``, plus ``alpha_compute_s``), or None when the study
+    does not compute them or the detailed run stopped early (derailed, diverged: no peak to
+    match)."""
+    if not defn.computes_train_action or c.model != "detailed" or detailed.status not in USABLE:
+        return None
+    st = defn.structure
+    structure = _structure(c.T_eq, c.w_s, st.k_hy, st.k_hmax, st.hysteresis, st.damping)
+    t0 = time.perf_counter()
+    action = solver.alpha_star(
+        structure,
+        build_motion(defn, c, records),
+        detailed.max_disp_m,
+        alpha_max=defn.train_action.alpha_max,
+        dt=defn.solver.dt,
+    )
+    return {**action.summary(), "alpha_compute_s": time.perf_counter() - t0}
 
 
 def compute_case(

@@ -26,10 +26,12 @@ from typing import NamedTuple
 
 from service.settings import Settings, get_settings
 from service.study.schema import StudyDefinition
+from solver import design_motions
 
 DETAILED_DEFAULT_DT = 1e-3  # s, docs/architecture.md §4.6
 DESIGN_DT = 0.01  # s, sample interval of the design motions
-DESIGN_DURATION_FALLBACK = 60.0  # s, when solver.design_motions is unavailable
+#: simplified runs of a detailed case's α* search, typically (the grid and its refinement)
+TRAIN_ACTION_RUNS = 12
 
 
 class StudyTooLarge(ValueError):
@@ -103,13 +105,8 @@ def expand(defn: StudyDefinition, max_cases: int | None = None) -> list[CaseCoor
 
 
 def _design_duration(name: str) -> float:
-    try:
-        from solver import design_motions
-
-        level = name.split("/")[0]
-        return float(design_motions.ENVELOPES[level].duration)
-    except Exception:
-        return DESIGN_DURATION_FALLBACK
+    """Duration of the design motion ``name`` (e.g. "L2-I/G3"), s."""
+    return float(design_motions.ENVELOPES[name.split("/")[0]].duration)
 
 
 def case_cost(
@@ -134,14 +131,14 @@ def case_cost(
     else:
         mid = int(c.wave.removeprefix("record:"))
         duration, motion_dt = (record_info or {}).get(mid, (60.0, 0.01))
-    if defn.solver.dt is not None:
-        dt = defn.solver.dt
-    elif c.model == "simplified":
-        dt = min(motion_dt, c.T_eq / 100.0, 0.005)
-    else:
-        dt = DETAILED_DEFAULT_DT
-    per_step = st.cost_per_step_simplified if c.model == "simplified" else st.cost_per_step_detailed
-    return duration / dt * per_step + st.cost_per_case
+    simplified_s = duration / (defn.solver.dt or min(motion_dt, c.T_eq / 100.0, 0.005))
+    simplified_s *= st.cost_per_step_simplified
+    if c.model == "simplified":
+        return simplified_s + st.cost_per_case
+    detailed_s = duration / (defn.solver.dt or DETAILED_DEFAULT_DT) * st.cost_per_step_detailed
+    if defn.computes_train_action:  # the simplified runs of the α* search (solver.train_action)
+        detailed_s += TRAIN_ACTION_RUNS * simplified_s
+    return detailed_s + st.cost_per_case
 
 
 #: rounds of batches, one batch per worker each, whose size tapers from the target to the floor

@@ -250,6 +250,19 @@ class SolverOptions(_Strict):
     dt: float | None = Field(default=None, ge=1e-5, le=0.05)
 
 
+class TrainActionOptions(_Strict):
+    """The train action model for design (docs/train-action-model.md): for every detailed case,
+    the participating train-mass fraction α* with which the simplified model (mass M_s + α M_t,
+    skeleton as defined from T_eq with 100 % train) reproduces the detailed peak displacement."""
+
+    #: compute α* (default: when the study has both models; it needs both)
+    enabled: bool | None = None
+    #: the largest α searched, as a fraction of the train's mass
+    alpha_max: float = Field(default=2.0, gt=0.0, le=10.0)
+    #: the share of cases a recommended design α must be conservative for (simplified >= detailed)
+    conservative_share: float = Field(default=0.9, gt=0.0, le=1.0)
+
+
 class StudyDefinition(_Strict):
     """A parametric study: the body of ``POST /studies`` and the content of a study file."""
 
@@ -260,6 +273,7 @@ class StudyDefinition(_Strict):
     vehicle: VehicleSpec = Field(default_factory=VehicleSpec)
     suites: Suites
     solver: SolverOptions = Field(default_factory=SolverOptions)
+    train_action: TrainActionOptions = Field(default_factory=TrainActionOptions)
 
     @field_validator("models")
     @classmethod
@@ -277,6 +291,21 @@ class StudyDefinition(_Strict):
                     f"sine input; at most {MAX_CASE_STEPS:,} steps per case"
                 )
         return self
+
+    @model_validator(mode="after")
+    def _train_action_needs_both_models(self) -> StudyDefinition:
+        if self.train_action.enabled and set(self.models) != {"simplified", "detailed"}:
+            raise ValueError(
+                "train_action.enabled: the train action model compares the detailed model with "
+                "the simplified one; models must be both 'simplified' and 'detailed'"
+            )
+        return self
+
+    @property
+    def computes_train_action(self) -> bool:
+        """Whether the batches compute α* for the detailed cases."""
+        both = set(self.models) == {"simplified", "detailed"}
+        return both if self.train_action.enabled is None else self.train_action.enabled
 
     def resolved(self) -> dict[str, Any]:
         """The definition with every default filled in (JSON-compatible), as stored."""

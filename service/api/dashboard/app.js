@@ -11,6 +11,7 @@ const state = {
   casesLimit: 25,
   pollTimer: null,
   loadedResultsFor: null,  // study id whose result plots are drawn
+  trainModel: null,   // GET /studies/{id}/train-model of the open study (null: none)
 };
 
 const $ = (id) => document.getElementById(id);
@@ -229,7 +230,8 @@ async function openStudy(id) {
   // Result plots: drawn when the study is opened and redrawn once when it finishes.
   if (changed || (finished && state.loadedResultsFor !== s.id)) {
     if (finished) state.loadedResultsFor = s.id;
-    await Promise.all([drawCorrelation(s), drawRatios(s), drawSpectra(s), loadCases()]);
+    await Promise.all([drawCorrelation(s), drawRatios(s), drawTrainModel(s), drawSpectra(s),
+      loadCases()]);
   }
   if (!finished) state.pollTimer = setTimeout(() => refreshOpenStudy(), 2000);
 }
@@ -314,6 +316,83 @@ async function drawRatios(s) {
     shapes: [{ type: "line", xref: "paper", x0: 0, x1: 1, y0: 1, y1: 1, line: { dash: "dot" } }],
     margin: { t: 40, l: 60, r: 20, b: 50 },
     height: 380,
+  }, { displaylogo: false, responsive: true });
+}
+
+// ---------------------------------------------------------------- train action model
+
+function percent(x) {
+  return x === null || x === undefined ? "–" : (100 * x).toFixed(0) + " %";
+}
+
+// One cell of the design-α table: the recommended α and its cost, then α* of the group.
+function trainCell(g) {
+  if (!g) return el("td", { text: "–" });
+  const r = g.recommended;
+  const main = r.alpha === null
+    ? `none (${percent(r.share_at_alpha)} at best)`
+    : `${r.alpha.toFixed(2)} (+${percent(r.overestimate_median)} / +${percent(r.overestimate_p90)})`;
+  const star = g.alpha_median === null ? "α* –" : `α* ${g.alpha_median.toFixed(2)} ` +
+    `[${fmt(g.alpha_p10, 2)}–${fmt(g.alpha_p90, 2)}]`;
+  const counts = `${g.n_cases} cases, ${g.n_no_root} no root`;
+  return el("td", { class: "train-alpha", title: r.reason || "" }, [
+    el("strong", { text: main }), el("span", { class: "muted", text: `${star}; ${counts}` }),
+  ]);
+}
+
+async function drawTrainModel(s) {
+  const panel = $("train-panel");
+  let tm;
+  try {
+    tm = await api(`/studies/${s.id}/train-model`);
+  } catch (err) {
+    // 409: one model only, or no α* stored (yet); the panel is for studies that have α*
+    state.trainModel = null;
+    panel.hidden = true;
+    return;
+  }
+  state.trainModel = tm;
+  panel.hidden = false;
+  $("train-share").textContent = percent(tm.conservative_share);
+  const body = $("train-body");
+  body.innerHTML = "";
+  for (const level of tm.levels) {
+    const groups = tm.groups.filter((g) => g.level === level);
+    const of = (cls) => groups.find((g) => (cls === "all" ? g.by === "all" : g.by === "w_s" && g.group === cls));
+    body.appendChild(el("tr", { class: "train-row", "data-level": level }, [
+      el("td", { text: level }), ...["all", "light", "medium", "heavy"].map((c) => trainCell(of(c))),
+    ]));
+  }
+  fillSelect($("train-level"), tm.levels, { format: (v) => v });
+  drawAlphaMap();
+}
+
+function drawAlphaMap() {
+  const tm = state.trainModel;
+  const box = $("train-map");
+  const m = tm && tm.maps.find((x) => x.level === $("train-level").value);
+  if (!m) {
+    box.innerHTML = "";
+    return;
+  }
+  const values = m.alpha_median.flat().filter((v) => v !== null);
+  Plotly.newPlot(box, [{
+    type: "heatmap",
+    x: m.w_s.map(String),
+    y: m.T_eq.map(String),
+    z: m.alpha_median,
+    zmin: 0, zmax: Math.max(1, ...values),
+    colorscale: "Viridis",
+    text: m.alpha_median.map((row, i) => row.map((v, j) =>
+      (v === null ? "–" : v.toFixed(2)) + (m.n_no_root[i][j] ? ` +${m.n_no_root[i][j]}` : ""))),
+    texttemplate: "%{text}",
+    hovertemplate: "T_eq %{y} s, w_s %{x} kN/m: median α* = %{z:.3f}<extra></extra>",
+    colorbar: { title: { text: "α* (× M_t)" } },
+  }], {
+    title: { text: `${plain(m.level)}: median α* (+n: cases with no root in [0, ${tm.alpha_max}])` },
+    xaxis: { title: { text: "w_s (kN/m)" }, type: "category" },
+    yaxis: { title: { text: "T_eq (s)" }, type: "category" },
+    margin: { t: 40, l: 60, r: 20, b: 50 },
   }, { displaylogo: false, responsive: true });
 }
 
@@ -557,6 +636,7 @@ function wire() {
     $(id).addEventListener("change", () => state.study && drawSpectra(state.study));
   }
   $("ratio-motion").addEventListener("change", () => state.study && drawRatios(state.study));
+  $("train-level").addEventListener("change", drawAlphaMap);
   $("cases-filter").addEventListener("submit", (ev) => {
     ev.preventDefault();
     state.casesOffset = 0;

@@ -1,4 +1,6 @@
-"""Headless Chromium on the dashboard: enter a token, open a finished study, find the heatmap.
+"""Headless Chromium on the dashboard: enter a token, open a finished study, find the heatmap;
+open a study planted with α* results (tests/train_model_planting.py) and find the train action
+model panel, hidden for a one-model study.
 
 Debian's chromium driven by playwright (``executable_path``; playwright downloads no browser).
 The API server and a Celery worker run on PostgreSQL and Redis (tests/api_fixtures.py). The
@@ -13,6 +15,8 @@ from typing import TYPE_CHECKING, Any
 
 import httpx
 import numpy as np
+from train_model_planting import DEFINITION as TRAIN_DEFINITION
+from train_model_planting import plant
 
 if TYPE_CHECKING:
     from api_fixtures import ApiStack
@@ -59,6 +63,9 @@ def test_dashboard_shows_correlation_heatmaps(
             assert time.monotonic() < deadline, "study did not finish"
             time.sleep(0.3)
         assert client.get(f"/studies/{sid}").json()["status"] == "done"
+    one_model = {**TRAIN_DEFINITION, "name": "one-model", "models": ["simplified"]}
+    train_sid = plant(api_stack.db_url, "erin")[1]
+    one_sid = plant(api_stack.db_url, "erin", definition=one_model)[1]
 
     with sync_playwright() as p:
         browser = p.chromium.launch(
@@ -109,6 +116,31 @@ def test_dashboard_shows_correlation_heatmaps(
             )
             assert "wheel load reaches zero" in page.inner_text("#pushover-message")
             page.screenshot(path=str(tmp_path / "study.png"), full_page=True)
+            # the train action model panel of a study with α*: design α per level and class
+            page.locator(f'tr.study-row[data-study-id="{train_sid}"]').click()
+            page.locator("#train-map g.hm image").wait_for(timeout=20_000)
+            assert page.locator("#train-panel").is_visible()
+            assert page.locator("#train-body tr.train-row").count() == 3  # L1, L2-I, sine
+            l1 = page.inner_text('#train-body tr[data-level="L1"]')
+            assert "1.10 (+9 % / +18 %)" in l1, l1  # α = 1.1 conservative for 11 of 12
+            assert "none (82 % at best)" in page.inner_text('#train-body tr[data-level="L2-I"]')
+            assert page.locator("#train-map g.hm text, #train-map .textpoint").count() >= 6
+            page.select_option("#train-level", "L2-I")
+            page.wait_for_function(
+                "document.querySelector('#train-map .gtitle').textContent.startsWith('L2-I')",
+                timeout=10_000,
+            )
+            page.screenshot(path=str(tmp_path / "train-model.png"), full_page=True)
+            # ... and hidden for a study with one model (the endpoint answers 409)
+            page.locator(f'tr.study-row[data-study-id="{one_sid}"]').click()
+            page.wait_for_function(
+                f"document.getElementById('study-section').dataset.studyId === '{one_sid}'",
+                timeout=10_000,
+            )
+            page.locator("#correlation-plots p").wait_for(timeout=10_000)
+            page.wait_for_function(
+                "document.getElementById('train-panel').hidden === true", timeout=10_000
+            )
             # the motions panel: the record uploaded above, its spectrum, and the upload form
             page.locator("tr.motion-row").first.click()
             page.locator("#motion-plot .scatterlayer .trace").first.wait_for(timeout=10_000)
