@@ -2,8 +2,9 @@
 
 Runs the bundled ``quick`` example (light and heavy decks, both train models, sines and one design
 motion) in the local process pool on a fresh SQLite database in ``$RAILQUAKE_DATA_DIR/demo``
-(default: the user data directory), prints its tables (spectra, correlation, ratios) and writes
-its figures (paper Figs. 6 and 8) next to the database, then says where they are.
+(default: the user data directory), prints its tables (spectra, correlation, ratios, the design
+α of the train action model) and writes its figures (paper Figs. 6 and 8, the α* maps) next to
+the database, then says where they are.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from service.settings import get_settings, reset_settings
 from service.store import db
 from service.store.export import export_csv
 from service.store.result_grids import correlation_grid, ratio_grid
+from service.store.train_model import train_model
 from service.study import examples
 from service.study.compute import NotRunnable
 from service.study.expansion import StudyTooLarge
@@ -65,6 +67,7 @@ def main(workers: int | None = None) -> int:
         tables.show(s, owner, sid, console=console)
         tables.print_correlation(correlation_grid(s, owner, sid), console)
         tables.print_ratios(ratio_grid(s, owner, sid), console)
+        tables.print_train_recommendation(train_model(s, owner, sid), console)
         figs = make_report(s, owner, sid, base / "figures")
         csvs = export_csv(s, owner, sid, base / "csv")
     console.print(
