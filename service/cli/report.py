@@ -180,7 +180,11 @@ def _alpha_map_figure(tm: TrainModel, out: Path) -> list[Path]:
     maps = tm.maps
     cols = min(3, len(maps))
     rows = (len(maps) + cols - 1) // cols
-    fig, axes = plt.subplots(rows, cols, figsize=(4.4 * cols, 3.6 * rows + 0.6), squeeze=False)
+    # room for two short lines of text in every cell (the median, and the no-root count)
+    n_w = max(len(m.w_s) for m in maps)
+    n_t = max(len(m.T_eq) for m in maps)
+    pw, ph = max(4.4, 0.6 * n_w + 1.2), max(3.6, 0.55 * n_t + 1.2)
+    fig, axes = plt.subplots(rows, cols, figsize=(pw * cols + 1.2, ph * rows + 0.6), squeeze=False)
     values = [v for m in maps for row in m.alpha_median for v in row if v is not None]
     vmax = max([1.0, *values])
     im = None
@@ -197,9 +201,10 @@ def _alpha_map_figure(tm: TrainModel, out: Path) -> list[Path]:
             for j in range(a.shape[1]):
                 txt = "–" if np.isnan(a[i, j]) else f"{a[i, j]:.2f}"
                 if m.n_no_root[i][j]:
-                    txt += f" +{m.n_no_root[i][j]}"
+                    txt += f"\n+{m.n_no_root[i][j]}"
                 dark = not np.isnan(a[i, j]) and a[i, j] < 0.6 * vmax
-                ax.text(j, i, txt, ha="center", va="center", fontsize=7, color="w" if dark else "k")
+                ax.text(j, i, txt, ha="center", va="center", fontsize=6.5, linespacing=0.95,
+                        color="w" if dark else "k")  # fmt: skip
     for ax in list(axes.flat)[len(maps) :]:
         ax.set_visible(False)
     if im is not None:
