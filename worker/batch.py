@@ -25,7 +25,7 @@ from sqlalchemy.orm import Session
 from service.settings import get_settings, railquake_version
 from service.store import studies
 from service.store.db import session_factory
-from service.store.models import Case, MotionRow, ResultRow, Study, utcnow
+from service.store.models import Case, MotionRow, Study, utcnow
 from service.store.motions import motion_from_row
 from service.store.results import insert_results, result_values
 from service.study.compute import compute_case, train_action_for
@@ -170,7 +170,6 @@ def _load(
         if study is None:
             raise StudyNotFound(f"study {study_id}: deleted while its batch {batch} started")
         defn = StudyDefinition.model_validate(study.definition)
-        has_result = select(ResultRow.case_id).where(ResultRow.case_id == Case.id).exists()
         rows = s.execute(  # Core rows (no ORM objects), in insertion order: the index order
             select(
                 Case.id,
@@ -181,7 +180,7 @@ def _load(
                 Case.amplitude_gal,
                 Case.period_s,
             )  # fmt: skip
-            .where(Case.study_id == study_id, Case.batch == batch, ~has_result)
+            .where(Case.study_id == study_id, Case.batch == batch, ~studies.HAS_RESULT)
             .order_by(Case.id)
         ).all()
         cases = [(int(r[0]), CaseCoords._make(r[1:])) for r in rows]

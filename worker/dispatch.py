@@ -24,6 +24,7 @@ from sqlalchemy.orm import Session
 from service.settings import get_settings
 from service.store.models import Study
 from service.store.studies import (
+    ACTIVE,
     StudyBusy,
     cancel_study,
     create_study,
@@ -124,7 +125,7 @@ def resume_study(
     study = get_owned_study(session, owner, study_id)
     if study.status == "done":
         return study
-    if study.status in ("queued", "running") and not force:
+    if study.status in ACTIVE and not force:
         raise StudyBusy(
             f"study {study_id} is {study.status}: its batches are on their way; cancel it "
             "first, or resume with force if its run was interrupted (a killed process)"

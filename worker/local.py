@@ -29,7 +29,13 @@ from service.settings import get_settings
 from service.store import db
 from service.store.db import session_factory
 from service.store.models import Study
-from service.store.studies import fail_study, mark_cancelled, pending_batches, started_batches
+from service.store.studies import (
+    ACTIVE,
+    fail_study,
+    mark_cancelled,
+    pending_batches,
+    started_batches,
+)
 from worker.batch import BatchReport, prepare_batches, run_batch
 
 MAX_RETRIES = 3
@@ -189,7 +195,7 @@ def _run_surviving_crashes(
     limit = get_settings().max_batch_starts
 
     def active() -> bool:
-        return _counts(db_url, study_id)[0] in ("queued", "running")
+        return _counts(db_url, study_id)[0] in ACTIVE
 
     todo = list(batches)
     for _ in range(limit * (len(batches) + 1) + 1):  # every pass charges a start to a batch

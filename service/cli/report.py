@@ -37,7 +37,7 @@ from service.store.result_grids import (
     spectra,
 )
 from service.store.study_reads import study_status
-from service.store.train_model import NoTrainModel, TrainModel, train_model
+from service.store.train_model import NoTrainModel, TrainModel, level_of, train_model
 
 
 def _plt() -> Any:
@@ -140,10 +140,7 @@ def _ratio_figures(session: Session, owner: str, study_id: int, out: Path) -> li
     grids = ratio_grid(session, owner, study_id)
     groups: dict[str, list[RatioGrid]] = defaultdict(list)
     for g in grids:
-        if g.wave.startswith("design:"):
-            groups[g.wave.removeprefix("design:").split("/")[0]].append(g)
-        else:
-            groups["records"].append(g)
+        groups[level_of(g.wave, 0.0)].append(g)
     files = []
     for level, gs in groups.items():
         n = len(gs)

@@ -11,7 +11,7 @@ one whose executor died) back to ``queued``.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from typing import TypeVar
+from typing import Any, TypeVar
 
 from sqlalchemy import delete, func, insert, select, update
 from sqlalchemy.orm import Session
@@ -119,13 +119,19 @@ def insert_cases(
         session.execute(insert(Case), rows[k : k + chunk])
 
 
+#: a case has a result (correlated EXISTS, for ``WHERE`` clauses over ``cases``)
+HAS_RESULT = select(ResultRow.case_id).where(ResultRow.case_id == Case.id).exists()
+
+#: the states of a study whose batches may still run
+ACTIVE = ("queued", "running")
+
+
 def pending_batches(session: Session, study_id: int) -> list[int]:
     """Batch numbers of the study that still have cases without a result, ascending."""
-    has_result = select(ResultRow.case_id).where(ResultRow.case_id == Case.id).exists()
     return list(
         session.scalars(
             select(Case.batch)
-            .where(Case.study_id == study_id, ~has_result)
+            .where(Case.study_id == study_id, ~HAS_RESULT)
             .distinct()
             .order_by(Case.batch)
         )
@@ -148,7 +154,7 @@ def requeue(session: Session, study: Study, force: bool = False) -> bool:
     resume) one wins. Returns True when this call requeued it, False when the study was not in
     a resumable state (``study`` is then refreshed from the database).
     """
-    resumable = ("cancelled", "failed") + (("queued", "running") if force else ())
+    resumable = ("cancelled", "failed") + (ACTIVE if force else ())
     if study.status not in resumable:
         return False
     session.flush()  # the caller's pending changes, before the study is re-read below
@@ -183,12 +189,14 @@ def get_owned_study(session: Session, owner: str, study_id: int) -> Study:
 
 
 def cancel_study(session: Session, owner: str, study_id: int) -> Study:
-    """Cancel a queued or running study (pending batches will not run); commit; return it."""
+    """Cancel a queued or running study (pending batches will not run); commit; return it.
+    The change is conditional (:func:`_end`): a study its last batch marked done meanwhile
+    stays done."""
     study = get_owned_study(session, owner, study_id)
-    if study.status in ("queued", "running"):
-        study.status = "cancelled"
-        study.finished_at = utcnow()
+    if study.status in ACTIVE:
+        _end(session, study_id, status="cancelled")
         session.commit()
+        session.refresh(study)
     return study
 
 
@@ -214,25 +222,28 @@ def fail_study(session_factory: Callable[[], Session], study_id: int, message: s
         fail_in(s, study_id, message)
 
 
-def fail_in(session: Session, study_id: int, message: str) -> None:
-    """Mark a queued or running study failed with ``message`` in the caller's transaction."""
-    session.execute(
+def _end(session: Session, study_id: int, **values: Any) -> bool:
+    """End a queued or running study with ``values`` (a final status, ...), stamping
+    ``finished_at``, in the caller's transaction; a study no longer active is left as it is.
+    Return whether this call ended it."""
+    ended = session.execute(
         update(Study)
-        .where(Study.id == study_id, Study.status.in_(("queued", "running")))
-        .values(status="failed", error=message[:4000], finished_at=utcnow())
+        .where(Study.id == study_id, Study.status.in_(ACTIVE))
+        .values(**values, finished_at=utcnow())
         .execution_options(synchronize_session=False)
     )
+    return bool(getattr(ended, "rowcount", 0))
+
+
+def fail_in(session: Session, study_id: int, message: str) -> None:
+    """Mark a queued or running study failed with ``message`` in the caller's transaction."""
+    _end(session, study_id, status="failed", error=message[:4000])
 
 
 def mark_cancelled(session_factory: Callable[[], Session], study_id: int) -> None:
     """Mark a queued or running study cancelled (its own transaction)."""
     with session_factory() as s, s.begin():
-        s.execute(
-            update(Study)
-            .where(Study.id == study_id, Study.status.in_(("queued", "running")))
-            .values(status="cancelled", finished_at=utcnow())
-            .execution_options(synchronize_session=False)
-        )
+        _end(s, study_id, status="cancelled")
 
 
 def mark_running(session: Session, study_id: int) -> None:
@@ -254,13 +265,7 @@ def mark_done_if_complete(session: Session, study_id: int) -> bool:
     ).one()
     if n_done < n_total:
         return False
-    marked = session.execute(
-        update(Study)
-        .where(Study.id == study_id, Study.status.in_(("queued", "running")))
-        .values(status="done", finished_at=utcnow())
-        .execution_options(synchronize_session=False)
-    )
-    return bool(getattr(marked, "rowcount", 0))
+    return _end(session, study_id, status="done")
 
 
 def count_start(session: Session, study_id: int, batch: int) -> int:
